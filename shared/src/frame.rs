@@ -1,0 +1,406 @@
+//! Frames of the plantlab lockstep protocol and their wire encoding.
+//!
+//! On the wire a frame is `COBS(tag | postcard(body) | crc16_le(tag | body)) 0x00`:
+//! - `tag`: one explicit byte per frame kind (the `TAG_*` constants). Tags are never reused or
+//!   renumbered; new kinds get new tags.
+//! - `body`: the postcard encoding of the kind's struct (varint integers, zig-zag for signed).
+//!   Enums inside bodies are encoded by postcard by declaration index: variants are only ever
+//!   appended, never reordered (the golden-byte tests pin them).
+//! - CRC-16/IBM-3740 (CCITT-FALSE: poly 0x1021, init 0xFFFF) over tag and body, little-endian.
+//!
+//! Sequence: the firmware (or the host, to ask for it) sends [`Hello`]; the host sends
+//! [`Configure`]; the firmware answers [`Status`] (accepted) or [`ErrorReport`]; then, in lockstep,
+//! the plant sends [`Sensor`] and the firmware answers exactly one [`Actuate`] with the same `seq`.
+//!
+//! Signals travel as raw integer counts (sensor LSBs, DAC LSBs) whose SI scale the configuration
+//! gives, as on a real board: compact frames and a bit-exact fixed-point path.
+
+use crate::params::PiezoStageParams;
+use serde::{Deserialize, Serialize};
+
+/// Protocol version carried in [`Hello`]; bumped on any incompatible change.
+pub const PROTOCOL_VERSION: u16 = 1;
+
+/// Most signal channels a [`Sensor`] or [`Actuate`] frame carries.
+pub const MAX_CHANNELS: usize = 4;
+
+/// Largest un-stuffed payload: tag, postcard body and CRC, in bytes.
+pub const MAX_PAYLOAD_LEN: usize = 192;
+
+/// Largest frame on the wire, in bytes: payload, COBS overhead and the `0x00` delimiter.
+pub const MAX_FRAME_LEN: usize = MAX_PAYLOAD_LEN + MAX_PAYLOAD_LEN / 254 + 1 + 1;
+
+/// The field layout of every frame, in declaration order; [`SCHEMA_HASH`] is its FNV-1a hash, so
+/// two sides built from different layouts refuse each other at Hello. Edit with the types.
+pub const SCHEMA: &str = "plantlab/1;\
+Hello{protocol_version:u16,schema_hash:u32,build:str24,capabilities:u32,cost_clock_hz:u32};\
+Configure{link:LinkConfig{timeout_ms:u32,max_consecutive_bad_frames:u16},\
+controller:enum{Off,PiezoStage{dt_s:f32,feedforward:bool,sensor_lsb_m:f32,dac_lsb_v:f32,\
+axes:[PiezoAxis{kp_v_per_m:f32,ki_v_per_m_s:f32,u_min_v:f32,u_max_v:f32,u_safe_v:f32,\
+gain_m_per_v:f32,bouc_wen:{alpha:f32,beta_per_v:f32,gamma_per_v:f32}};2]}}};\
+Sensor{seq:u32,t_us:u32,y:vec4<i32>,r:vec4<i32>};\
+Actuate{seq:u32,u:vec4<i32>,cost:u32,flags:u8};\
+Status{configured:bool,failsafe:bool,counters:{frames_ok:u32,bad_cobs:u32,bad_crc:u32,\
+bad_decode:u32,oversize:u32,timeouts:u32,failsafe_entries:u32}};\
+ErrorReport{code:enum{VersionMismatch,BadConfiguration,NotConfigured,UnsupportedLaw},\
+field:str24,value:f32}";
+
+/// FNV-1a (32-bit) hash of [`SCHEMA`].
+pub const SCHEMA_HASH: u32 = fnv1a32(SCHEMA.as_bytes());
+
+/// 32-bit FNV-1a, usable in constants.
+pub const fn fnv1a32(bytes: &[u8]) -> u32 {
+    let mut hash: u32 = 0x811c_9dc5;
+    let mut i = 0;
+    while i < bytes.len() {
+        hash ^= bytes[i] as u32;
+        hash = hash.wrapping_mul(0x0100_0193);
+        i += 1;
+    }
+    hash
+}
+
+/// Tag byte of [`Hello`].
+pub const TAG_HELLO: u8 = 0x01;
+/// Tag byte of [`Configure`].
+pub const TAG_CONFIGURE: u8 = 0x02;
+/// Tag byte of [`Sensor`].
+pub const TAG_SENSOR: u8 = 0x03;
+/// Tag byte of [`Actuate`].
+pub const TAG_ACTUATE: u8 = 0x04;
+/// Tag byte of [`Status`].
+pub const TAG_STATUS: u8 = 0x05;
+/// Tag byte of [`ErrorReport`].
+pub const TAG_ERROR: u8 = 0x06;
+
+/// The CRC used on every frame.
+pub(crate) const CRC16: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
+
+/// Signal values of one frame, one per channel, as raw integer counts.
+pub type Channels = heapless::Vec<i32, MAX_CHANNELS>;
+
+/// Handshake: sent by the firmware at start and in answer to a host's Hello.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Hello {
+    /// [`PROTOCOL_VERSION`] of the sender.
+    pub protocol_version: u16,
+    /// [`SCHEMA_HASH`] of the sender.
+    pub schema_hash: u32,
+    /// Free-form build name of the sender (e.g. `plantlab-fw-qemu 0.1.0`).
+    pub build: heapless::String<24>,
+    /// Bit set of the control laws the sender runs (`1 << law index`, see [`ControllerConfig`]).
+    pub capabilities: u32,
+    /// Clock of the step-cost counter in Hz (cycles of this clock per [`Actuate::cost`]);
+    /// 0 means `cost` is in nanoseconds of the host's clock.
+    pub cost_clock_hz: u32,
+}
+
+impl Hello {
+    /// A Hello of this build of the protocol with the given build name and capabilities.
+    pub fn new(build: &str, capabilities: u32, cost_clock_hz: u32) -> Self {
+        let mut name = heapless::String::new();
+        for c in build.chars() {
+            if name.push(c).is_err() {
+                break;
+            }
+        }
+        Self {
+            protocol_version: PROTOCOL_VERSION,
+            schema_hash: SCHEMA_HASH,
+            build: name,
+            capabilities,
+            cost_clock_hz,
+        }
+    }
+
+    /// True when the peer speaks exactly this protocol (version and schema).
+    pub fn is_compatible(&self) -> bool {
+        self.protocol_version == PROTOCOL_VERSION && self.schema_hash == SCHEMA_HASH
+    }
+}
+
+/// Link supervision settings of the firmware.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LinkConfig {
+    /// Silence after which the firmware enters failsafe, in milliseconds of its own clock.
+    pub timeout_ms: u32,
+    /// Consecutive bad frames after which the firmware enters failsafe.
+    pub max_consecutive_bad_frames: u16,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            timeout_ms: 500,
+            max_consecutive_bad_frames: 8,
+        }
+    }
+}
+
+/// Which control law to run, with its parameters. Variants are appended only (wire index).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ControllerConfig {
+    /// No law: every output at its safe value.
+    Off,
+    /// XY piezo stage: per-axis PI with anti-windup plus Bouc–Wen inverse feedforward (seed 1).
+    PiezoStage(PiezoStageParams),
+}
+
+impl ControllerConfig {
+    /// Wire index of the law, also its bit in [`Hello::capabilities`].
+    pub fn law_index(&self) -> u32 {
+        match self {
+            ControllerConfig::Off => 0,
+            ControllerConfig::PiezoStage(_) => 1,
+        }
+    }
+}
+
+/// Select and parameterise the firmware's control law.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Configure {
+    /// Link supervision.
+    pub link: LinkConfig,
+    /// The law and its parameters.
+    pub controller: ControllerConfig,
+}
+
+/// Plant → firmware: one sample of the measured outputs and references.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Sensor {
+    /// Frame counter, +1 per control step; the Actuate answer carries the same value.
+    pub seq: u32,
+    /// Absolute sample time, in microseconds since the run started.
+    pub t_us: u32,
+    /// Measured outputs, in sensor counts (`sensor_lsb` of the configuration each).
+    pub y: Channels,
+    /// References, in the same counts as `y`.
+    pub r: Channels,
+}
+
+/// Bit flags of an [`Actuate`] frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct ActuateFlags(pub u8);
+
+impl ActuateFlags {
+    /// Outputs are the safe values (link timeout, bad configuration or too many bad frames).
+    pub const FAILSAFE: u8 = 0x01;
+    /// At least one output was clamped at its limit.
+    pub const SATURATED: u8 = 0x02;
+    /// No law is configured yet.
+    pub const NOT_CONFIGURED: u8 = 0x04;
+    /// The Sensor frame did not fit the configured law (channel count).
+    pub const BAD_INPUT: u8 = 0x08;
+
+    /// True when every bit of `mask` is set.
+    pub fn contains(self, mask: u8) -> bool {
+        self.0 & mask == mask
+    }
+}
+
+/// Firmware → plant: the outputs for the Sensor frame with the same `seq`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Actuate {
+    /// `seq` of the Sensor frame this answers.
+    pub seq: u32,
+    /// Outputs, in DAC counts (`dac_lsb` of the configuration each).
+    pub u: Channels,
+    /// Cost of the control step on the target, in cycles of [`Hello::cost_clock_hz`].
+    pub cost: u32,
+    /// [`ActuateFlags`].
+    pub flags: ActuateFlags,
+}
+
+/// Link statistics kept by either side.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LinkCounters {
+    /// Frames received and decoded.
+    pub frames_ok: u32,
+    /// Frames whose COBS stuffing was invalid.
+    pub bad_cobs: u32,
+    /// Frames whose CRC did not match.
+    pub bad_crc: u32,
+    /// Frames whose tag or body did not decode.
+    pub bad_decode: u32,
+    /// Frames longer than [`MAX_FRAME_LEN`].
+    pub oversize: u32,
+    /// Link timeouts.
+    pub timeouts: u32,
+    /// Entries into failsafe.
+    pub failsafe_entries: u32,
+}
+
+impl LinkCounters {
+    /// All bad frames, of every kind.
+    pub fn bad_frames(&self) -> u32 {
+        self.bad_cobs
+            .saturating_add(self.bad_crc)
+            .saturating_add(self.bad_decode)
+            .saturating_add(self.oversize)
+    }
+}
+
+/// Firmware state and link statistics; the answer to an accepted Configure, and sent on
+/// entering failsafe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Status {
+    /// A law is configured.
+    pub configured: bool,
+    /// Outputs are held at their safe values.
+    pub failsafe: bool,
+    /// The firmware's link statistics.
+    pub counters: LinkCounters,
+}
+
+/// What an [`ErrorReport`] is about. Variants are appended only (wire index).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ErrorCode {
+    /// The peer's Hello has another protocol version or schema.
+    VersionMismatch,
+    /// A Configure field is out of range or not finite; `field` names it.
+    BadConfiguration,
+    /// A Sensor frame arrived before any Configure.
+    NotConfigured,
+    /// The Configure selects a law this build does not run.
+    UnsupportedLaw,
+}
+
+/// Firmware → host: a refused request, naming the offending field.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorReport {
+    /// Kind of error.
+    pub code: ErrorCode,
+    /// Field path, e.g. `axes[1].kp_v_per_m`; empty when none applies.
+    pub field: heapless::String<24>,
+    /// Offending value, where one applies (NaN otherwise).
+    pub value: f32,
+}
+
+impl ErrorReport {
+    /// A report of `code` about `field` holding `value`.
+    pub fn new(code: ErrorCode, field: &str, value: f32) -> Self {
+        let mut name = heapless::String::new();
+        for c in field.chars() {
+            if name.push(c).is_err() {
+                break;
+            }
+        }
+        Self {
+            code,
+            field: name,
+            value,
+        }
+    }
+}
+
+/// Any frame of the protocol.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Frame {
+    /// See [`Hello`].
+    Hello(Hello),
+    /// See [`Configure`].
+    Configure(Configure),
+    /// See [`Sensor`].
+    Sensor(Sensor),
+    /// See [`Actuate`].
+    Actuate(Actuate),
+    /// See [`Status`].
+    Status(Status),
+    /// See [`ErrorReport`].
+    Error(ErrorReport),
+}
+
+/// Why a frame could not be encoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EncodeError {
+    /// The body does not fit [`MAX_PAYLOAD_LEN`].
+    PayloadTooLong,
+    /// The output buffer is shorter than the encoded frame.
+    BufferTooSmall,
+}
+
+impl core::fmt::Display for EncodeError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            EncodeError::PayloadTooLong => {
+                write!(f, "frame body longer than {MAX_PAYLOAD_LEN} bytes")
+            }
+            EncodeError::BufferTooSmall => write!(f, "output buffer too small for the frame"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for EncodeError {}
+
+impl Frame {
+    /// The explicit tag byte of this frame's kind.
+    pub fn tag(&self) -> u8 {
+        match self {
+            Frame::Hello(_) => TAG_HELLO,
+            Frame::Configure(_) => TAG_CONFIGURE,
+            Frame::Sensor(_) => TAG_SENSOR,
+            Frame::Actuate(_) => TAG_ACTUATE,
+            Frame::Status(_) => TAG_STATUS,
+            Frame::Error(_) => TAG_ERROR,
+        }
+    }
+
+    /// Encode into `out` as a complete wire frame (COBS, ending in `0x00`); returns its length.
+    pub fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
+        let mut raw = [0u8; MAX_PAYLOAD_LEN];
+        let body_len = {
+            let (tag, body) = raw
+                .split_first_mut()
+                .ok_or(EncodeError::PayloadTooLong)?;
+            *tag = self.tag();
+            // Leave two bytes for the CRC.
+            let body_room = body
+                .len()
+                .checked_sub(2)
+                .and_then(|n| body.get_mut(..n))
+                .ok_or(EncodeError::PayloadTooLong)?;
+            let written = match self {
+                Frame::Hello(b) => postcard::to_slice(b, body_room),
+                Frame::Configure(b) => postcard::to_slice(b, body_room),
+                Frame::Sensor(b) => postcard::to_slice(b, body_room),
+                Frame::Actuate(b) => postcard::to_slice(b, body_room),
+                Frame::Status(b) => postcard::to_slice(b, body_room),
+                Frame::Error(b) => postcard::to_slice(b, body_room),
+            };
+            written.map_err(|_| EncodeError::PayloadTooLong)?.len()
+        };
+        let payload_len = 1 + body_len;
+        let crc = CRC16.checksum(raw.get(..payload_len).ok_or(EncodeError::PayloadTooLong)?);
+        raw.get_mut(payload_len..payload_len + 2)
+            .ok_or(EncodeError::PayloadTooLong)?
+            .copy_from_slice(&crc.to_le_bytes());
+        let payload = raw
+            .get(..payload_len + 2)
+            .ok_or(EncodeError::PayloadTooLong)?;
+        if out.len() < cobs::max_encoding_length(payload.len()) + 1 {
+            return Err(EncodeError::BufferTooSmall);
+        }
+        let stuffed = cobs::try_encode(payload, out).map_err(|_| EncodeError::BufferTooSmall)?;
+        *out.get_mut(stuffed).ok_or(EncodeError::BufferTooSmall)? = 0;
+        Ok(stuffed + 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn max_frame_len_covers_cobs_overhead() {
+        assert!(MAX_FRAME_LEN >= cobs::max_encoding_length(MAX_PAYLOAD_LEN) + 1);
+    }
+
+    #[test]
+    fn schema_hash_is_fnv1a_of_schema() {
+        assert_eq!(fnv1a32(b""), 0x811c_9dc5);
+        assert_eq!(fnv1a32(b"a"), 0xe40c_292c);
+        assert_eq!(SCHEMA_HASH, fnv1a32(SCHEMA.as_bytes()));
+    }
+}

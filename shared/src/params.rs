@@ -1,0 +1,231 @@
+//! Controller parameters, in SI units, as `identify` writes them and `Configure` carries them.
+
+use serde::{Deserialize, Serialize};
+
+/// Rate-independent Bouc–Wen hysteresis (n = 1) of a piezo stack, written in volts:
+/// `h' = α·u' − β·|u'|·h − γ·u'·|h|`, where `h` is the hysteretic voltage and the stack
+/// displacement is `d·(u − h)`. (The seed's `h_m = d·h` form, divided through by `d`.)
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoucWenParams {
+    /// α, dimensionless.
+    pub alpha: f32,
+    /// β, in 1/V.
+    pub beta_per_v: f32,
+    /// γ, in 1/V.
+    pub gamma_per_v: f32,
+}
+
+impl BoucWenParams {
+    /// The seed-1 identified set: α = 0.92, β = 0.102 /V, γ = 0.0014 /V.
+    pub const SEED1: Self = Self {
+        alpha: 0.92,
+        beta_per_v: 0.102,
+        gamma_per_v: 0.0014,
+    };
+
+    /// Bound of |h| reached on a long monotone sweep: `α / (β − |γ|)` volts (≥ 0 always when
+    /// β > |γ|, which [`PiezoStageParams::validate`] requires).
+    pub fn h_bound_v(&self) -> f32 {
+        self.alpha / (self.beta_per_v - self.gamma_per_v.abs())
+    }
+}
+
+/// One axis of the piezo-stage controller.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PiezoAxisParams {
+    /// Proportional gain, in V/m.
+    pub kp_v_per_m: f32,
+    /// Integral gain, in V/(m·s).
+    pub ki_v_per_m_s: f32,
+    /// Lowest drive voltage, in V.
+    pub u_min_v: f32,
+    /// Highest drive voltage, in V.
+    pub u_max_v: f32,
+    /// Drive voltage in failsafe, in V (within the limits).
+    pub u_safe_v: f32,
+    /// Static gain of the stage, displacement per volt with the hysteresis removed, in m/V
+    /// (stack `d` times the flexure amplification).
+    pub gain_m_per_v: f32,
+    /// Hysteresis model used by the inverse feedforward.
+    pub bouc_wen: BoucWenParams,
+}
+
+/// XY piezo stage controller: per-axis PI with anti-windup plus Bouc–Wen inverse feedforward.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PiezoStageParams {
+    /// Control period, in s.
+    pub dt_s: f32,
+    /// Add the Bouc–Wen inverse feedforward to the PI output.
+    pub feedforward: bool,
+    /// Displacement of one sensor count, in m.
+    pub sensor_lsb_m: f32,
+    /// Voltage of one DAC count, in V.
+    pub dac_lsb_v: f32,
+    /// X and Y axes.
+    pub axes: [PiezoAxisParams; 2],
+}
+
+/// A parameter that failed validation: its path and value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InvalidParam {
+    /// Field path, e.g. `axes[1].kp_v_per_m`.
+    pub field: &'static str,
+    /// The offending value.
+    pub value: f32,
+}
+
+impl core::fmt::Display for InvalidParam {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "parameter `{}` = {} is out of range", self.field, self.value)
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for InvalidParam {}
+
+/// Seed-1 stack coefficient d, in m/V.
+pub const SEED1_D_M_PER_V: f32 = 1.62e-7;
+/// Flexure amplification chosen for the seed-1 stage: 5.6, so that the stage spans
+/// 5.6·d·(150 V − h_max) ≈ 128 µm ≥ 100 µm at 150 V (the stack alone: 0–18 µm at 140 V).
+pub const SEED1_AMPLIFICATION: f32 = 5.6;
+
+impl PiezoStageParams {
+    /// Seed-1 defaults: 10 kHz control, 1 nm sensor, 16-bit DAC over 0–150 V, the identified
+    /// Bouc–Wen set, and PI gains for the nominal 800 Hz / ζ = 0.05 stage (integral crossover
+    /// `ki·gain` = 150 rad/s, a gain margin of 3.4 against the resonance).
+    pub fn seed1(feedforward: bool) -> Self {
+        let gain = SEED1_D_M_PER_V * SEED1_AMPLIFICATION;
+        let axis = PiezoAxisParams {
+            kp_v_per_m: 0.1 / gain,
+            ki_v_per_m_s: 150.0 / gain,
+            u_min_v: 0.0,
+            u_max_v: 150.0,
+            u_safe_v: 0.0,
+            gain_m_per_v: gain,
+            bouc_wen: BoucWenParams::SEED1,
+        };
+        Self {
+            dt_s: 1e-4,
+            feedforward,
+            sensor_lsb_m: 1e-9,
+            dac_lsb_v: 150.0 / 65535.0,
+            axes: [axis, axis],
+        }
+    }
+
+    /// Check every field: finite, positive where it must be, limits ordered, and the fixed-point
+    /// ranges of the firmware respected. Returns the first offending field.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        let check = |ok: bool, field: &'static str, value: f32| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(InvalidParam { field, value })
+            }
+        };
+        check(
+            self.dt_s > 0.0 && self.dt_s <= 1.0,
+            "dt_s",
+            self.dt_s,
+        )?;
+        check(
+            self.sensor_lsb_m > 0.0 && self.sensor_lsb_m <= 1e-3,
+            "sensor_lsb_m",
+            self.sensor_lsb_m,
+        )?;
+        check(
+            self.dac_lsb_v > 0.0 && self.dac_lsb_v <= 1.0,
+            "dac_lsb_v",
+            self.dac_lsb_v,
+        )?;
+        for (i, a) in self.axes.iter().enumerate() {
+            let name = |field: &'static str| -> &'static str { axis_field(i, field) };
+            check(a.kp_v_per_m >= 0.0, name("kp_v_per_m"), a.kp_v_per_m)?;
+            check(a.ki_v_per_m_s >= 0.0, name("ki_v_per_m_s"), a.ki_v_per_m_s)?;
+            // The firmware keeps voltages in Q15.16: |u| < 32768 V.
+            check(a.u_min_v.abs() < 30_000.0, name("u_min_v"), a.u_min_v)?;
+            check(
+                a.u_max_v > a.u_min_v && a.u_max_v.abs() < 30_000.0,
+                name("u_max_v"),
+                a.u_max_v,
+            )?;
+            check(
+                a.u_safe_v >= a.u_min_v && a.u_safe_v <= a.u_max_v,
+                name("u_safe_v"),
+                a.u_safe_v,
+            )?;
+            check(a.gain_m_per_v > 0.0, name("gain_m_per_v"), a.gain_m_per_v)?;
+            let bw = &a.bouc_wen;
+            check(
+                bw.alpha >= 0.0 && bw.alpha < 2.0,
+                name("bouc_wen.alpha"),
+                bw.alpha,
+            )?;
+            check(
+                bw.beta_per_v > bw.gamma_per_v.abs() && bw.beta_per_v < 2.0,
+                name("bouc_wen.beta_per_v"),
+                bw.beta_per_v,
+            )?;
+            check(
+                bw.gamma_per_v.abs() < 2.0,
+                name("bouc_wen.gamma_per_v"),
+                bw.gamma_per_v,
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// The static path of an axis field, for error reports.
+fn axis_field(axis: usize, field: &'static str) -> &'static str {
+    macro_rules! paths {
+        ($($f:literal),*) => {
+            match (axis, field) {
+                $((0, $f) => concat!("axes[0].", $f), (_, $f) => concat!("axes[1].", $f),)*
+                _ => field,
+            }
+        };
+    }
+    paths!(
+        "kp_v_per_m",
+        "ki_v_per_m_s",
+        "u_min_v",
+        "u_max_v",
+        "u_safe_v",
+        "gain_m_per_v",
+        "bouc_wen.alpha",
+        "bouc_wen.beta_per_v",
+        "bouc_wen.gamma_per_v"
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seed1_is_valid_and_spans_100_um() {
+        let p = PiezoStageParams::seed1(true);
+        assert_eq!(p.validate(), Ok(()));
+        let a = &p.axes[0];
+        let span = a.gain_m_per_v * (150.0 - a.bouc_wen.h_bound_v());
+        assert!(span >= 100e-6, "span {span}");
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut p = PiezoStageParams::seed1(true);
+        p.axes[1].kp_v_per_m = f32::NAN;
+        let err = p.validate().unwrap_err();
+        assert_eq!(err.field, "axes[1].kp_v_per_m");
+        let mut p = PiezoStageParams::seed1(true);
+        p.axes[0].u_max_v = -1.0;
+        assert_eq!(p.validate().unwrap_err().field, "axes[0].u_max_v");
+        let mut p = PiezoStageParams::seed1(false);
+        p.dt_s = 0.0;
+        assert_eq!(p.validate().unwrap_err().field, "dt_s");
+    }
+}

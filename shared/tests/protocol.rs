@@ -1,0 +1,309 @@
+//! Wire protocol: round trips, golden bytes, and the decoder under random and corrupted streams.
+
+use plantlab_shared::frame::{
+    LinkCounters, TAG_ACTUATE, TAG_CONFIGURE, TAG_ERROR, TAG_HELLO, TAG_SENSOR, TAG_STATUS,
+};
+use plantlab_shared::params::PiezoStageParams;
+use plantlab_shared::*;
+use proptest::prelude::*;
+
+fn channels(v: &[i32]) -> Channels {
+    Channels::from_slice(v).unwrap()
+}
+
+fn every_frame() -> Vec<Frame> {
+    vec![
+        Frame::Hello(Hello::new("plantlab-fw-qemu 0.1.0", 0b11, 25_000_000)),
+        Frame::Configure(Configure {
+            link: LinkConfig::default(),
+            controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
+        }),
+        Frame::Configure(Configure {
+            link: LinkConfig {
+                timeout_ms: 10,
+                max_consecutive_bad_frames: 1,
+            },
+            controller: ControllerConfig::Off,
+        }),
+        Frame::Sensor(Sensor {
+            seq: 123_456,
+            t_us: 12_345_600,
+            y: channels(&[80_000, -3]),
+            r: channels(&[80_000, 0]),
+        }),
+        Frame::Actuate(Actuate {
+            seq: 123_456,
+            u: channels(&[65_535, 0]),
+            cost: 480,
+            flags: ActuateFlags(ActuateFlags::SATURATED),
+        }),
+        Frame::Status(Status {
+            configured: true,
+            failsafe: false,
+            counters: LinkCounters {
+                frames_ok: 10,
+                bad_cobs: 1,
+                bad_crc: 2,
+                bad_decode: 3,
+                oversize: 4,
+                timeouts: 5,
+                failsafe_entries: 6,
+            },
+        }),
+        Frame::Error(ErrorReport::new(
+            ErrorCode::BadConfiguration,
+            "axes[1].kp_v_per_m",
+            f32::INFINITY,
+        )),
+    ]
+}
+
+fn encode(frame: &Frame) -> Vec<u8> {
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let n = frame.encode(&mut buf).unwrap();
+    buf[..n].to_vec()
+}
+
+fn decode_all(bytes: &[u8]) -> Vec<Result<Frame, DecodeError>> {
+    let mut d = FrameDecoder::new();
+    let mut out = Vec::new();
+    d.feed(bytes, |r| out.push(r));
+    out
+}
+
+#[test]
+fn every_frame_kind_round_trips() {
+    for frame in every_frame() {
+        let bytes = encode(&frame);
+        assert!(bytes.len() <= MAX_FRAME_LEN);
+        assert_eq!(bytes.iter().filter(|&&b| b == 0).count(), 1, "one delimiter");
+        assert_eq!(*bytes.last().unwrap(), 0);
+        let got = decode_all(&bytes);
+        assert_eq!(got, vec![Ok(frame.clone())]);
+    }
+}
+
+#[test]
+fn tags_are_explicit_and_distinct() {
+    let tags: Vec<u8> = every_frame().iter().map(Frame::tag).collect();
+    assert_eq!(
+        [TAG_HELLO, TAG_CONFIGURE, TAG_SENSOR, TAG_ACTUATE, TAG_STATUS, TAG_ERROR],
+        [0x01, 0x02, 0x03, 0x04, 0x05, 0x06]
+    );
+    assert_eq!(tags, vec![1, 2, 2, 3, 4, 5, 6]);
+}
+
+/// Pins the wire bytes of the lockstep frames: a change here is a protocol change (bump
+/// PROTOCOL_VERSION and SCHEMA together).
+#[test]
+fn golden_bytes_of_lockstep_frames() {
+    let sensor = Frame::Sensor(Sensor {
+        seq: 1,
+        t_us: 100,
+        y: channels(&[80_000, -1]),
+        r: channels(&[80_000, 0]),
+    });
+    assert_eq!(
+        encode(&sensor),
+        vec![
+            // COBS code 13, then tag 3, seq 1, t_us 100, y [80000, -1] as zig-zag varints, r
+            // [80000, 0] (its 0 becomes the next code), CRC 0x468d little-endian, delimiter.
+            13, 3, 1, 100, 2, 128, 226, 9, 1, 2, 128, 226, 9, 3, 141, 70, 0
+        ]
+    );
+    let actuate = Frame::Actuate(Actuate {
+        seq: 1,
+        u: channels(&[1000, 2]),
+        cost: 300,
+        flags: ActuateFlags(ActuateFlags::FAILSAFE),
+    });
+    assert_eq!(
+        encode(&actuate),
+        // Tag 4, seq 1, u [1000, 2], cost 300, flags 1, CRC 0x16af.
+        vec![12, 4, 1, 2, 208, 15, 4, 172, 2, 1, 175, 22, 0]
+    );
+}
+
+/// The compact sizes the QEMU throughput depends on, for the piezo stage at full stroke.
+#[test]
+fn piezo_stage_lockstep_frames_are_compact() {
+    let sensor = Frame::Sensor(Sensor {
+        seq: 99_999,
+        t_us: 9_999_900,
+        y: channels(&[130_000, 130_000]),
+        r: channels(&[130_000, 130_000]),
+    });
+    let actuate = Frame::Actuate(Actuate {
+        seq: 99_999,
+        u: channels(&[65_535, 65_535]),
+        cost: 1_000,
+        flags: ActuateFlags(0),
+    });
+    assert!(encode(&sensor).len() <= 26, "{}", encode(&sensor).len());
+    assert!(encode(&actuate).len() <= 18, "{}", encode(&actuate).len());
+}
+
+#[test]
+fn hello_compatibility() {
+    let mut h = Hello::new("x", 0, 0);
+    assert!(h.is_compatible());
+    h.protocol_version += 1;
+    assert!(!h.is_compatible());
+    let mut h = Hello::new("a build name much longer than twenty-four", 0, 0);
+    assert_eq!(h.build.len(), 24);
+    h.schema_hash ^= 1;
+    assert!(!h.is_compatible());
+}
+
+#[test]
+fn each_kind_of_bad_frame_is_reported() {
+    let good = encode(&every_frame()[3]);
+    // CRC: flip a payload bit but keep the COBS structure (bytes stay non-zero).
+    let mut crc = good.clone();
+    crc[3] ^= 0x40;
+    assert_eq!(decode_all(&crc), vec![Err(DecodeError::Crc)]);
+    // COBS: a code byte pointing past the end.
+    assert_eq!(decode_all(&[0x09, 0x01, 0x00]), vec![Err(DecodeError::Cobs)]);
+    // Too short: one data byte.
+    assert_eq!(decode_all(&[0x02, 0x05, 0x00]), vec![Err(DecodeError::TooShort)]);
+    // Oversize: a long run without a delimiter, then a good frame still decodes.
+    let mut long = vec![0x07u8; MAX_FRAME_LEN * 3];
+    long.push(0);
+    long.extend_from_slice(&good);
+    let got = decode_all(&long);
+    assert_eq!(got[0], Err(DecodeError::Oversize));
+    assert_eq!(got[1], Ok(every_frame()[3].clone()));
+    // Unknown tag and undecodable body, with valid CRCs.
+    assert_eq!(
+        decode_all(&stuff(&[0x7f, 1, 2])),
+        vec![Err(DecodeError::UnknownTag(0x7f))]
+    );
+    assert_eq!(
+        decode_all(&stuff(&[TAG_SENSOR, 0xff])),
+        vec![Err(DecodeError::Body(TAG_SENSOR))]
+    );
+    // Trailing bytes after a valid body are refused too.
+    let mut raw = vec![TAG_ACTUATE];
+    let mut body = [0u8; 32];
+    let body = postcard::to_slice(
+        &Actuate {
+            seq: 1,
+            u: channels(&[]),
+            cost: 0,
+            flags: ActuateFlags(0),
+        },
+        &mut body,
+    )
+    .unwrap();
+    raw.extend_from_slice(body);
+    raw.push(0x55);
+    assert_eq!(
+        decode_all(&stuff(&raw)),
+        vec![Err(DecodeError::Body(TAG_ACTUATE))]
+    );
+}
+
+#[test]
+fn errors_land_in_their_counters() {
+    let mut c = LinkCounters::default();
+    for e in [
+        DecodeError::Cobs,
+        DecodeError::Crc,
+        DecodeError::TooShort,
+        DecodeError::UnknownTag(9),
+        DecodeError::Body(3),
+        DecodeError::Oversize,
+    ] {
+        e.count(&mut c);
+    }
+    assert_eq!((c.bad_cobs, c.bad_crc, c.bad_decode, c.oversize), (1, 2, 2, 1));
+    assert_eq!(c.bad_frames(), 6);
+}
+
+/// Build a wire frame from raw payload bytes (tag + body), with a valid CRC.
+fn stuff(content: &[u8]) -> Vec<u8> {
+    let crc = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740).checksum(content);
+    let mut payload = content.to_vec();
+    payload.extend_from_slice(&crc.to_le_bytes());
+    let mut out = vec![0u8; cobs::max_encoding_length(payload.len()) + 1];
+    let n = cobs::encode(&payload, &mut out);
+    out.truncate(n);
+    out.push(0);
+    out
+}
+
+/// Indices of the COBS code bytes of an encoded frame.
+fn cobs_code_positions(encoded: &[u8]) -> Vec<usize> {
+    let mut codes = Vec::new();
+    let mut i = 0;
+    while i < encoded.len() && encoded[i] != 0 {
+        codes.push(i);
+        i += encoded[i] as usize;
+    }
+    codes
+}
+
+fn arb_channels() -> impl Strategy<Value = Channels> {
+    prop::collection::vec(any::<i32>(), 0..=MAX_CHANNELS).prop_map(|v| channels(&v))
+}
+
+fn arb_lockstep_frame() -> impl Strategy<Value = Frame> {
+    prop_oneof![
+        (any::<u32>(), any::<u32>(), arb_channels(), arb_channels())
+            .prop_map(|(seq, t_us, y, r)| Frame::Sensor(Sensor { seq, t_us, y, r })),
+        (any::<u32>(), arb_channels(), any::<u32>(), any::<u8>()).prop_map(
+            |(seq, u, cost, flags)| Frame::Actuate(Actuate {
+                seq,
+                u,
+                cost,
+                flags: ActuateFlags(flags)
+            })
+        ),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 100_000, ..ProptestConfig::default() })]
+
+    /// Random bytes never panic the decoder, and whatever it yields is a frame or an error.
+    #[test]
+    fn random_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..600)) {
+        let mut d = FrameDecoder::new();
+        let mut n = 0usize;
+        d.feed(&bytes, |_| n += 1);
+        prop_assert!(n <= bytes.iter().filter(|&&b| b == 0).count());
+        prop_assert!(d.pending() <= MAX_FRAME_LEN);
+    }
+
+    /// A stream of good frames with one corrupted in the middle: the corrupted frame is reported
+    /// as an error (never silently accepted as something else) and the good frames around it
+    /// still decode unchanged.
+    #[test]
+    fn corrupted_frame_is_reported_and_neighbours_survive(
+        before in arb_lockstep_frame(),
+        victim in arb_lockstep_frame(),
+        after in arb_lockstep_frame(),
+        pos in any::<prop::sample::Index>(),
+        flip in 1u8..=255,
+    ) {
+        let mut corrupted = encode(&victim);
+        let body_len = corrupted.len() - 1; // never touch the delimiter
+        let i = pos.index(body_len);
+        corrupted[i] ^= flip;
+        let mut stream = encode(&before);
+        stream.extend_from_slice(&corrupted);
+        stream.extend_from_slice(&encode(&after));
+        let got = decode_all(&stream);
+        prop_assert_eq!(got.first(), Some(&Ok(before.clone())));
+        prop_assert_eq!(got.last(), Some(&Ok(after.clone())));
+        let middle = &got[1..got.len() - 1];
+        prop_assert!(!middle.is_empty());
+        // A flipped data byte is one error burst of at most 8 bits, which CRC-16 always
+        // catches (a flip to 0x00 splits the frame; both pieces then fail). A flipped COBS
+        // code byte moves a zero instead: caught with probability 1 − 2^-16, so only
+        // data-byte flips are asserted exactly.
+        if !cobs_code_positions(&encode(&victim)).contains(&i) {
+            prop_assert!(middle.iter().all(|r| r.is_err()), "{:?}", middle);
+        }
+    }
+}
