@@ -1,1 +1,31 @@
-//! placeholder
+//! plantlab-firmware: the `no_std` controller crate.
+//!
+//! The same library runs on the microcontroller (the binaries in `src/bin/`) and in-process on
+//! the host (`--firmware inproc`). Configuration (immutable, built from SI parameters and the
+//! sample period) is kept apart from state (resettable); `step` never allocates, never panics on
+//! any input, saturates all fixed-point arithmetic and keeps outputs within the configured limits.
+//!
+//! - [`fixed`]: the Q formats and saturating helpers.
+//! - [`bouc_wen`]: fixed-point Bouc–Wen inverse feedforward.
+//! - [`pi`]: PI with anti-windup.
+//! - [`piezo_stage`]: the seed-1 XY stage law.
+//! - [`controller`]: the [`controller::Controller`] trait and the run-time [`controller::Law`].
+//! - [`app`]: handshake, configuration, lockstep and failsafe over any byte transport.
+#![no_std]
+#![deny(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::indexing_slicing
+)]
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::indexing_slicing))]
+
+#[cfg(test)]
+extern crate std;
+
+pub mod app;
+pub mod bouc_wen;
+pub mod controller;
+pub mod fixed;
+pub mod pi;
+pub mod piezo_stage;

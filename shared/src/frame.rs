@@ -43,7 +43,7 @@ Actuate{seq:u32,u:vec4<i32>,cost:u32,flags:u8};\
 Status{configured:bool,failsafe:bool,counters:{frames_ok:u32,bad_cobs:u32,bad_crc:u32,\
 bad_decode:u32,oversize:u32,timeouts:u32,failsafe_entries:u32}};\
 ErrorReport{code:enum{VersionMismatch,BadConfiguration,NotConfigured,UnsupportedLaw},\
-field:str24,value:f32}";
+field:str32,value:f32}";
 
 /// FNV-1a (32-bit) hash of [`SCHEMA`].
 pub const SCHEMA_HASH: u32 = fnv1a32(SCHEMA.as_bytes());
@@ -87,7 +87,7 @@ pub struct Hello {
     /// [`SCHEMA_HASH`] of the sender.
     pub schema_hash: u32,
     /// Free-form build name of the sender (e.g. `plantlab-fw-qemu 0.1.0`).
-    pub build: heapless::String<24>,
+    pub build: heapless::String<32>,
     /// Bit set of the control laws the sender runs (`1 << law index`, see [`ControllerConfig`]).
     pub capabilities: u32,
     /// Clock of the step-cost counter in Hz (cycles of this clock per [`Actuate::cost`]);
@@ -272,7 +272,7 @@ pub struct ErrorReport {
     /// Kind of error.
     pub code: ErrorCode,
     /// Field path, e.g. `axes[1].kp_v_per_m`; empty when none applies.
-    pub field: heapless::String<24>,
+    pub field: heapless::String<32>,
     /// Offending value, where one applies (NaN otherwise).
     pub value: f32,
 }

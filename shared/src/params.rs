@@ -17,10 +17,17 @@ pub struct BoucWenParams {
 }
 
 impl BoucWenParams {
-    /// The seed-1 identified set: α = 0.92, β = 0.102 /V, γ = 0.0014 /V.
+    /// The seed-1 set as plantlab reads it: α = 0.42, β = 0.0102 /V, γ = 0.0014 /V.
+    ///
+    /// The seed's legible cells say α = 0.92, β = 0.102, γ = 0.0014, but with those the loop is
+    /// not monotone: at a reversal from the top the slope is `d·(1 − 2αβ/(β+γ)) = −0.82·d`, a
+    /// loop no piezo shows, and the explicit inverse diverges there. Reading β as 0.0102 (a lost
+    /// digit, as in the partly illegible table) and fitting α to the seed's measured loop
+    /// (0–18 µm at 140 V with d = 1.62e-7 m/V) gives this set: 18.0 µm at 140 V, a hysteresis of
+    /// 14 % of the stroke, and a monotone loop (reversal slope 0.16·d).
     pub const SEED1: Self = Self {
-        alpha: 0.92,
-        beta_per_v: 0.102,
+        alpha: 0.42,
+        beta_per_v: 0.0102,
         gamma_per_v: 0.0014,
     };
 
@@ -88,8 +95,8 @@ impl std::error::Error for InvalidParam {}
 
 /// Seed-1 stack coefficient d, in m/V.
 pub const SEED1_D_M_PER_V: f32 = 1.62e-7;
-/// Flexure amplification chosen for the seed-1 stage: 5.6, so that the stage spans
-/// 5.6·d·(150 V − h_max) ≈ 128 µm ≥ 100 µm at 150 V (the stack alone: 0–18 µm at 140 V).
+/// Flexure amplification chosen for the seed-1 stage: 5.6, so that the stage spans 109 µm
+/// ≥ 100 µm at 150 V on the first ascent (the stack alone: 0–18 µm at 140 V, 19.4 µm at 150 V).
 pub const SEED1_AMPLIFICATION: f32 = 5.6;
 
 impl PiezoStageParams {
@@ -207,12 +214,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn seed1_is_valid_and_spans_100_um() {
+    fn seed1_is_valid_and_matches_the_seed_loop() {
         let p = PiezoStageParams::seed1(true);
         assert_eq!(p.validate(), Ok(()));
-        let a = &p.axes[0];
-        let span = a.gain_m_per_v * (150.0 - a.bouc_wen.h_bound_v());
-        assert!(span >= 100e-6, "span {span}");
+        let bw = p.axes[0].bouc_wen;
+        // First ascent 0 → 150 V in 1 mV steps.
+        let (mut h, mut x140) = (0.0f64, 0.0);
+        for k in 1..=150_000 {
+            let du = 1e-3;
+            h += bw.alpha as f64 * du
+                - du * (bw.beta_per_v as f64 * h + bw.gamma_per_v as f64 * h.abs());
+            if k == 140_000 {
+                x140 = SEED1_D_M_PER_V as f64 * (140.0 - h);
+            }
+        }
+        assert!((x140 - 18e-6).abs() < 0.1e-6, "stack at 140 V: {x140}");
+        let stage = p.axes[0].gain_m_per_v as f64 * (150.0 - h);
+        assert!(stage >= 100e-6, "stage at 150 V: {stage}");
+        // Monotone loop: reversal slope 1 − 2αβ/(β+γ) > 0.
+        let (a, b, g) = (bw.alpha, bw.beta_per_v, bw.gamma_per_v);
+        assert!(1.0 - 2.0 * a * b / (b + g) > 0.1);
     }
 
     #[test]
