@@ -9,6 +9,7 @@
 //!   incompatible Hello is answered with Hello plus an Error naming the version mismatch.
 //! - Configure → build the law; answer Status, or Error naming the bad field (then failsafe).
 //! - Sensor → exactly one Actuate with the same `seq`, the step's cost and flags.
+//! - Status (from the host) → this firmware's Status (state and link counters).
 //! - Failsafe (safe outputs, flagged in every Actuate, announced by a Status frame) on: a bad
 //!   configuration; [`LinkConfig::timeout_ms`] without a good frame; more than
 //!   [`LinkConfig::max_consecutive_bad_frames`] bad frames in a row. The next good Sensor ends a
@@ -183,8 +184,10 @@ impl<K: CycleCounter> App<K> {
                 }
             },
             Frame::Sensor(s) => self.on_sensor(&s, out),
+            // A Status from the host asks for ours.
+            Frame::Status(_) => send(out, &Frame::Status(self.status())),
             // Frames only the firmware sends: counted as received, otherwise ignored.
-            Frame::Actuate(_) | Frame::Status(_) | Frame::Error(_) => Ok(()),
+            Frame::Actuate(_) | Frame::Error(_) => Ok(()),
         }
     }
 
