@@ -97,7 +97,11 @@ impl<K: CycleCounter> App<K> {
     }
 
     /// Announce this build (at start-up).
-    pub fn start<W: embedded_io::Write>(&mut self, now_ms: u32, out: &mut W) -> Result<(), W::Error> {
+    pub fn start<W: embedded_io::Write>(
+        &mut self,
+        now_ms: u32,
+        out: &mut W,
+    ) -> Result<(), W::Error> {
         self.last_good_ms = now_ms;
         send(out, &Frame::Hello(self.hello()))
     }
@@ -118,7 +122,11 @@ impl<K: CycleCounter> App<K> {
     }
 
     /// Check the link timeout at time `now_ms`; call whenever no bytes are pending.
-    pub fn poll<W: embedded_io::Write>(&mut self, now_ms: u32, out: &mut W) -> Result<(), W::Error> {
+    pub fn poll<W: embedded_io::Write>(
+        &mut self,
+        now_ms: u32,
+        out: &mut W,
+    ) -> Result<(), W::Error> {
         let silent = now_ms.wrapping_sub(self.last_good_ms) > self.link.timeout_ms;
         if self.configured && self.failsafe == Failsafe::Off && silent {
             self.counters.timeouts = self.counters.timeouts.saturating_add(1);
@@ -191,7 +199,11 @@ impl<K: CycleCounter> App<K> {
         }
     }
 
-    fn on_sensor<W: embedded_io::Write>(&mut self, s: &Sensor, out: &mut W) -> Result<(), W::Error> {
+    fn on_sensor<W: embedded_io::Write>(
+        &mut self,
+        s: &Sensor,
+        out: &mut W,
+    ) -> Result<(), W::Error> {
         if matches!(self.failsafe, Failsafe::Timeout | Failsafe::BadFrames) {
             self.failsafe = Failsafe::Off;
             self.law.reset();

@@ -99,7 +99,7 @@ impl BoucWenInverse {
 }
 
 /// One explicit Euler step of `dh = α·du − |du|·(β·h + γ·sgn(du)·|h|)`.
-#[inline]
+#[inline(always)]
 fn euler(cfg: &BoucWenInverseConfig, h: i64, du: i32) -> i64 {
     let h = h.clamp(-cfg.h_limit, cfg.h_limit);
     // |h| ≤ h_limit < 2^47 (Q31.32 of < 2^15 V): the rounded Q15.16 value fits i32.
@@ -155,7 +155,10 @@ mod tests {
         let lsb = 1e-9_f64;
         let cfg = BoucWenInverseConfig::new(&p, gain as f32, lsb as f32).unwrap();
         let mut fx = BoucWenInverse::default();
-        let mut rf = Reference { h: 0.0, u_prev: 0.0 };
+        let mut rf = Reference {
+            h: 0.0,
+            u_prev: 0.0,
+        };
         let mut worst_u = 0.0f64;
         let mut worst_h = 0.0f64;
         let mut seed = 0x1234_5678u32;
@@ -165,7 +168,7 @@ mod tests {
             seed ^= seed << 5;
             seed as f64 / u32::MAX as f64
         };
-        let stroke_counts = (gain * 140.0 / lsb) as f64;
+        let stroke_counts = gain * 140.0 / lsb;
         let mut t = 0.0;
         for cycle in 0..60 {
             let amp = rnd() * stroke_counts / 2.0;
@@ -176,7 +179,9 @@ mod tests {
                 let x = amp - amp * (2.0 * core::f64::consts::PI * freq * t).cos();
                 let x_counts = x.round() as i32;
                 let u_fx = fx.feedforward(&cfg, x_counts).clamp(0, volts_to_q16(150.0));
-                let u_rf = rf.feedforward(x_counts as f64 * lsb, gain).clamp(0.0, 150.0);
+                let u_rf = rf
+                    .feedforward(x_counts as f64 * lsb, gain)
+                    .clamp(0.0, 150.0);
                 worst_u = worst_u.max((q16_to_volts(u_fx) - u_rf).abs());
                 fx.observe(&cfg, u_fx);
                 rf.observe(&p, u_rf);
@@ -191,7 +196,9 @@ mod tests {
                 rf.observe(&p, u_rf);
             }
         }
-        std::eprintln!("fixed vs f64 Bouc–Wen inverse: worst |Δu| = {worst_u:.3e} V, |Δh| = {worst_h:.3e} V");
+        std::eprintln!(
+            "fixed vs f64 Bouc–Wen inverse: worst |Δu| = {worst_u:.3e} V, |Δh| = {worst_h:.3e} V"
+        );
         assert!(worst_u <= 1e-3, "worst |Δu| = {worst_u} V");
         assert!(worst_h <= 1e-3, "worst |Δh| = {worst_h} V");
         assert!(rf.h.abs() <= p.h_bound_v() as f64);

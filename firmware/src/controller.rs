@@ -28,6 +28,8 @@ pub trait Controller {
 }
 
 /// The law the firmware runs, chosen by a Configure frame.
+// No allocator to box into; the one `Law` lives inside the `App`, so the size is paid once.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Default)]
 pub enum Law {
     /// Not configured: no outputs.
@@ -51,7 +53,11 @@ impl Law {
 
     /// Capability check helper: the error for a law this build lacks.
     pub fn unsupported(config: &ControllerConfig) -> ErrorReport {
-        ErrorReport::new(ErrorCode::UnsupportedLaw, "controller", config.law_index() as f32)
+        ErrorReport::new(
+            ErrorCode::UnsupportedLaw,
+            "controller",
+            config.law_index() as f32,
+        )
     }
 }
 

@@ -69,6 +69,8 @@ impl Scale {
     }
 
     /// `x·self`, rounded to nearest, saturated to `i32`.
+    // Not `ops::Mul`: a coefficient times a sample, rounding and saturating, is no operator.
+    #[allow(clippy::should_implement_trait)]
     #[inline]
     pub fn mul(self, x: i32) -> i32 {
         saturate_i32(self.mul_wide(x))

@@ -70,8 +70,8 @@ impl Pi {
         let unclamped = u_ff.saturating_add(cfg.kp.mul(e)).saturating_add(i_q16);
         let u = unclamped.clamp(cfg.u_min, cfg.u_max);
         let increment = cfg.ki_dt.mul_wide(e);
-        let winding_up = (unclamped >= cfg.u_max && increment > 0)
-            || (unclamped <= cfg.u_min && increment < 0);
+        let winding_up =
+            (unclamped >= cfg.u_max && increment > 0) || (unclamped <= cfg.u_min && increment < 0);
         if !winding_up {
             self.integral = self
                 .integral

@@ -137,11 +137,17 @@ mod tests {
     fn outputs_stay_within_dac_limits_for_any_input() {
         let mut law = PiezoStage::new(&PiezoStageParams::seed1(true)).unwrap();
         let mut u = Channels::new();
-        for (y, r) in [(i32::MIN, i32::MAX), (i32::MAX, i32::MIN), (0, 80_000), (0, 0)] {
+        for (y, r) in [
+            (i32::MIN, i32::MAX),
+            (i32::MAX, i32::MIN),
+            (0, 80_000),
+            (0, 0),
+        ] {
             for _ in 0..50 {
                 let f = law.step(&[y, y], &[r, r], &mut u);
                 assert!(!f.bad_input);
-                assert!(u.iter().all(|&c| (0..=65_535).contains(&c)), "{u:?}");
+                // −30 V … 150 V at 180 V / 65 535 per count.
+                assert!(u.iter().all(|&c| (-10_923..=54_613).contains(&c)), "{u:?}");
             }
         }
         let f = law.step(&[1], &[1], &mut u);

@@ -8,6 +8,7 @@
 //! - [`runner`]: the lockstep runner and its statistics.
 //! - [`record`]: runs as CSV.
 //! - [`qemu`]: building the MCU image and running it under QEMU.
+//! - [`session`]: choosing, opening and running a firmware.
 
 pub mod link;
 pub mod plant;
@@ -15,4 +16,5 @@ pub mod qemu;
 pub mod record;
 pub mod runner;
 pub mod sensor;
+pub mod session;
 pub mod transport;

@@ -370,3 +370,17 @@ impl<T: Transport> Transport for Corrupting<T> {
         format!("{} (corrupting {:.1} %)", self.inner.describe(), self.rate * 100.0)
     }
 }
+
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        (**self).send(bytes)
+    }
+
+    fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> Result<usize, LinkError> {
+        (**self).recv(buf, deadline)
+    }
+
+    fn describe(&self) -> String {
+        (**self).describe()
+    }
+}

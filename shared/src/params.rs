@@ -100,15 +100,20 @@ pub const SEED1_D_M_PER_V: f32 = 1.62e-7;
 pub const SEED1_AMPLIFICATION: f32 = 5.6;
 
 impl PiezoStageParams {
-    /// Seed-1 defaults: 10 kHz control, 1 nm sensor, 16-bit DAC over 0–150 V, the identified
+    /// Seed-1 defaults: 10 kHz control, 1 nm sensor, a semi-bipolar −30…150 V amplifier with a
+    /// 16-bit DAC (180 V / 65 535 per count), the identified
     /// Bouc–Wen set, and PI gains for the nominal 800 Hz / ζ = 0.05 stage (integral crossover
     /// `ki·gain` = 150 rad/s, a gain margin of 3.4 against the resonance).
+    ///
+    /// Why −30 V: after one cycle the Bouc–Wen stage keeps a remanent displacement (≈ 18 µm at
+    /// 0 V for this set), so the seed trajectory's 0 µm valleys need a negative drive, as on
+    /// semi-bipolar piezo amplifiers (−30…+130/150 V are the usual ranges).
     pub fn seed1(feedforward: bool) -> Self {
         let gain = SEED1_D_M_PER_V * SEED1_AMPLIFICATION;
         let axis = PiezoAxisParams {
             kp_v_per_m: 0.1 / gain,
             ki_v_per_m_s: 150.0 / gain,
-            u_min_v: 0.0,
+            u_min_v: -30.0,
             u_max_v: 150.0,
             u_safe_v: 0.0,
             gain_m_per_v: gain,
@@ -118,7 +123,7 @@ impl PiezoStageParams {
             dt_s: 1e-4,
             feedforward,
             sensor_lsb_m: 1e-9,
-            dac_lsb_v: 150.0 / 65535.0,
+            dac_lsb_v: 180.0 / 65535.0,
             axes: [axis, axis],
         }
     }

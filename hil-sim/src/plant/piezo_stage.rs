@@ -80,7 +80,8 @@ pub struct PiezoStageParams {
 
 impl PiezoStageParams {
     /// The seed-1 stage: 800 Hz, ζ = 0.05, d = 1.62e-7 m/V, A = 5.6, 1 % crosstalk, the seed's
-    /// Bouc–Wen set, 0–150 V amplifier with a 16-bit DAC, a 1 nm sensor with 1 nm RMS noise,
+    /// Bouc–Wen set, a semi-bipolar −30…150 V amplifier with a 16-bit DAC (see
+    /// `plantlab_shared::params::PiezoStageParams::seed1` for why −30 V), a 1 nm sensor with 1 nm RMS noise,
     /// 4 RK4 sub-steps (40 kHz at a 10 kHz control rate), no effects.
     pub fn seed1() -> Self {
         Self {
@@ -90,9 +91,9 @@ impl PiezoStageParams {
             amplification: SEED1_AMPLIFICATION as f64,
             crosstalk: 0.01,
             bouc_wen: BoucWenParams::SEED1,
-            u_min_v: 0.0,
+            u_min_v: -30.0,
             u_max_v: 150.0,
-            dac_lsb_v: 150.0 / 65535.0,
+            dac_lsb_v: 180.0 / 65535.0,
             sensor: SensorModel {
                 lsb_m: 1e-9,
                 noise_rms_m: 1e-9,

@@ -1,0 +1,148 @@
+//! A session with one firmware: which one (in-process, QEMU, TCP, serial), opened, handshaken,
+//! and able to run experiments one after another (each one re-configures the law, which starts
+//! it from its initial state).
+
+use crate::link::Link;
+use crate::plant::Plant;
+use crate::qemu::{self, Qemu, QemuOptions};
+use crate::runner::{run_lockstep, RunOptions, RunStats, Sample};
+use crate::transport::{InProcess, LinkError, SerialTransport, TcpTransport, Transport};
+use plantlab_shared::{Configure, ControllerConfig, Hello, LinkConfig};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Where the firmware runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FirmwareChoice {
+    /// The firmware library linked into this process.
+    InProcess,
+    /// The MCU binary under QEMU mps2-an386, started by us; `elf` overrides the built image.
+    Qemu {
+        /// An ELF to run instead of building `plantlab-fw-qemu`.
+        elf: Option<PathBuf>,
+    },
+    /// A QEMU (or other peer) already listening on a TCP address.
+    Tcp {
+        /// `HOST:PORT`.
+        addr: String,
+    },
+    /// A real board (or QEMU `-serial pty`) on a serial port.
+    Serial {
+        /// Port path, e.g. `/dev/ttyACM0`.
+        port: String,
+        /// Baud rate.
+        baud: u32,
+    },
+}
+
+impl FirmwareChoice {
+    /// Parse `inproc`, `qemu`, `tcp:HOST:PORT`, or a serial device path.
+    pub fn parse(text: &str, baud: u32) -> Self {
+        match text {
+            "inproc" => FirmwareChoice::InProcess,
+            "qemu" => FirmwareChoice::Qemu { elf: None },
+            t => match t.strip_prefix("tcp:") {
+                Some(addr) => FirmwareChoice::Tcp {
+                    addr: addr.to_string(),
+                },
+                None => FirmwareChoice::Serial {
+                    port: t.to_string(),
+                    baud,
+                },
+            },
+        }
+    }
+
+    /// Response timeout suited to the transport: emulated and real links are slower.
+    pub fn response_timeout(&self) -> Duration {
+        match self {
+            FirmwareChoice::InProcess => Duration::ZERO,
+            _ => Duration::from_millis(500),
+        }
+    }
+}
+
+/// An open, handshaken firmware.
+pub struct Session {
+    link: Link<Box<dyn Transport>>,
+    hello: Hello,
+    /// The QEMU process, kept alive with the session.
+    qemu: Option<Qemu>,
+    choice: FirmwareChoice,
+}
+
+impl Session {
+    /// Open the firmware `choice` and exchange Hello.
+    pub fn open(choice: &FirmwareChoice) -> Result<Self, LinkError> {
+        let mut qemu_process = None;
+        let transport: Box<dyn Transport> = match choice {
+            FirmwareChoice::InProcess => Box::new(InProcess::new()),
+            FirmwareChoice::Qemu { elf } => {
+                let elf = match elf {
+                    Some(e) => e.clone(),
+                    None => qemu::build_firmware(qemu::FIRMWARE_BIN)?,
+                };
+                let mut q = Qemu::launch(&elf, &QemuOptions::default())?;
+                let t = q
+                    .take_transport()
+                    .ok_or_else(|| LinkError::Firmware("QEMU transport already taken".into()))?;
+                qemu_process = Some(q);
+                Box::new(t)
+            }
+            FirmwareChoice::Tcp { addr } => {
+                Box::new(TcpTransport::connect(addr, Duration::from_secs(10))?)
+            }
+            FirmwareChoice::Serial { port, baud } => Box::new(SerialTransport::open(port, *baud)?),
+        };
+        let mut link = Link::new(transport);
+        let hello = link.handshake(Duration::from_secs(10))?;
+        Ok(Self {
+            link,
+            hello,
+            qemu: qemu_process,
+            choice: choice.clone(),
+        })
+    }
+
+    /// The firmware's Hello.
+    pub fn hello(&self) -> &Hello {
+        &self.hello
+    }
+
+    /// `-icount shift` when the firmware runs under QEMU started by this session.
+    pub fn icount_shift(&self) -> Option<u32> {
+        self.qemu.as_ref().and_then(|q| q.icount_shift)
+    }
+
+    /// E.g. `plantlab-fw-qemu 0.1.0 over tcp 127.0.0.1:40123`.
+    pub fn describe(&self) -> String {
+        format!("{} over {}", self.hello.build, self.link.describe())
+    }
+
+    /// Which firmware this is.
+    pub fn choice(&self) -> &FirmwareChoice {
+        &self.choice
+    }
+
+    /// The framed link (for tests and benchmarks that talk frames directly).
+    pub fn link_mut(&mut self) -> &mut Link<Box<dyn Transport>> {
+        &mut self.link
+    }
+
+    /// Configure `controller` (default link supervision) and run one experiment.
+    pub fn run(
+        &mut self,
+        controller: &ControllerConfig,
+        plant: &mut dyn Plant,
+        reference: &dyn Fn(f64, &mut [f64]),
+        opts: &RunOptions,
+        record: impl FnMut(&Sample),
+    ) -> Result<RunStats, LinkError> {
+        let cfg = Configure {
+            link: LinkConfig::default(),
+            controller: controller.clone(),
+        };
+        self.link.configure(&cfg, Duration::from_secs(5))?;
+        run_lockstep(&mut self.link, plant, reference, opts, record)
+    }
+}

@@ -1,0 +1,217 @@
+//! `plantlab bench`: the benchmarks that need no outside peer, one figure a line
+//! (`name: value unit`), optionally as JSON. QEMU figures are measured when QEMU and the MCU
+//! target are available (skipped with a note otherwise, or with `--no-qemu`).
+
+use crate::demo::{demo_plant, Trajectory, DT_S};
+use plantlab_hil::plant::piezo_stage::PiezoStage;
+use plantlab_hil::qemu::{self, Qemu, QemuOptions};
+use plantlab_hil::runner::RunOptions;
+use plantlab_hil::session::{FirmwareChoice, Session};
+use plantlab_hil::transport::{LinkError, Transport};
+use plantlab_shared::params::PiezoStageParams;
+use plantlab_shared::{Actuate, ActuateFlags, Channels, ControllerConfig, Frame, Sensor};
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+/// One measured figure.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Figure {
+    /// Name, e.g. `hil_inproc_steps_per_s`.
+    pub name: String,
+    /// Value.
+    pub value: f64,
+    /// Unit, e.g. `steps/s`.
+    pub unit: String,
+}
+
+impl Figure {
+    fn new(name: &str, value: f64, unit: &str) -> Self {
+        Self {
+            name: name.into(),
+            value,
+            unit: unit.into(),
+        }
+    }
+
+    /// `name: value unit`, integers without decimals.
+    pub fn line(&self) -> String {
+        if self.value.fract() == 0.0 || self.value.abs() >= 100.0 {
+            format!("{}: {:.0} {}", self.name, self.value, self.unit)
+        } else {
+            format!("{}: {:.2} {}", self.name, self.value, self.unit)
+        }
+    }
+}
+
+/// Benchmark settings.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Lockstep periods of the in-process throughput run.
+    pub inproc_steps: usize,
+    /// Lockstep periods of the QEMU run (and round trips of the echo run).
+    pub qemu_steps: usize,
+    /// Skip the QEMU figures.
+    pub no_qemu: bool,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        Self {
+            inproc_steps: 1_000_000,
+            qemu_steps: 1_000,
+            no_qemu: false,
+        }
+    }
+}
+
+/// Full-stroke piezo-stage frames, as the lockstep sends them.
+pub fn piezo_frames() -> (Frame, Frame) {
+    let ch = |v: i32| Channels::from_slice(&[v, v]).unwrap_or_default();
+    let sensor = Frame::Sensor(Sensor {
+        seq: 99_999,
+        t_us: 9_999_900,
+        y: ch(108_000),
+        r: ch(108_000),
+    });
+    let actuate = Frame::Actuate(Actuate {
+        seq: 99_999,
+        u: ch(65_535),
+        cost: 500,
+        flags: ActuateFlags(0),
+    });
+    (sensor, actuate)
+}
+
+fn encoded_len(frame: &Frame) -> usize {
+    let mut buf = [0u8; plantlab_shared::MAX_FRAME_LEN];
+    frame.encode(&mut buf).unwrap_or(0)
+}
+
+/// Run one lockstep experiment of `steps` periods (the sinusoid, repeated) on `session`.
+fn lockstep_run(
+    session: &mut Session,
+    steps: usize,
+    costs: &mut Vec<u32>,
+) -> anyhow::Result<plantlab_hil::runner::RunStats> {
+    let mut plant = PiezoStage::new(demo_plant(false))?;
+    let controller = ControllerConfig::PiezoStage(PiezoStageParams::seed1(true));
+    let period = Trajectory::Sine.duration_s();
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t % period, r);
+    let opts = RunOptions {
+        dt_s: DT_S,
+        steps,
+        seed: 1,
+        response_timeout: session.choice().response_timeout(),
+    };
+    Ok(session.run(&controller, &mut plant, &reference, &opts, |s| {
+        if s.answered {
+            costs.push(s.cost)
+        }
+    })?)
+}
+
+/// Round trips per second of `frame`-sized messages through the echo firmware.
+fn echo_ceiling(round_trips: usize, frame: &[u8]) -> Result<f64, LinkError> {
+    let elf = qemu::build_firmware(qemu::ECHO_BIN)?;
+    let mut q = Qemu::launch(&elf, &QemuOptions::default())?;
+    let mut t = q
+        .take_transport()
+        .ok_or_else(|| LinkError::Firmware("no QEMU transport".into()))?;
+    let mut buf = [0u8; 256];
+    let start = Instant::now();
+    for _ in 0..round_trips {
+        t.send(frame)?;
+        let mut got = 0;
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while got < frame.len() {
+            let n = t.recv(&mut buf, deadline)?;
+            if n == 0 {
+                return Err(LinkError::Timeout {
+                    what: "echo",
+                    waited: Duration::from_secs(2),
+                    transport: t.describe(),
+                });
+            }
+            got += n;
+        }
+    }
+    Ok(round_trips as f64 / start.elapsed().as_secs_f64())
+}
+
+fn median(v: &mut [u32]) -> u32 {
+    v.sort_unstable();
+    v.get(v.len() / 2).copied().unwrap_or(0)
+}
+
+/// Run the benchmarks; `note` receives progress and skip notices.
+pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Result<Vec<Figure>> {
+    let mut figures = Vec::new();
+    let (sensor, actuate) = piezo_frames();
+    figures.push(Figure::new("frame_sensor_bytes", encoded_len(&sensor) as f64, "bytes"));
+    figures.push(Figure::new("frame_actuate_bytes", encoded_len(&actuate) as f64, "bytes"));
+
+    note(&format!("in-process lockstep, {} steps …", opts.inproc_steps));
+    let mut session = Session::open(&FirmwareChoice::InProcess)?;
+    let mut costs = Vec::with_capacity(opts.inproc_steps);
+    let stats = lockstep_run(&mut session, opts.inproc_steps, &mut costs)?;
+    figures.push(Figure::new("hil_inproc_steps_per_s", stats.steps_per_s().round(), "steps/s"));
+    figures.push(Figure::new(
+        "firmware_host_step_ns",
+        median(&mut costs) as f64,
+        "ns (median, in-process law step)",
+    ));
+
+    if opts.no_qemu {
+        note("QEMU figures skipped (--no-qemu)");
+        return Ok(figures);
+    }
+    match qemu_figures(opts, &sensor, &mut note) {
+        Ok(mut f) => figures.append(&mut f),
+        Err(e) => note(&format!("QEMU figures skipped: {e:#}")),
+    }
+    Ok(figures)
+}
+
+fn qemu_figures(
+    opts: &BenchOptions,
+    sensor: &Frame,
+    note: &mut impl FnMut(&str),
+) -> anyhow::Result<Vec<Figure>> {
+    let mut figures = Vec::new();
+    note(&format!("QEMU lockstep, {} steps …", opts.qemu_steps));
+    let elf = qemu::build_firmware(qemu::FIRMWARE_BIN)?;
+    let size = qemu::image_size(&elf)?;
+    let mut session = Session::open(&FirmwareChoice::Qemu {
+        elf: Some(elf.clone()),
+    })?;
+    let shift = session.icount_shift().unwrap_or(qemu::ICOUNT_SHIFT);
+    let mut costs = Vec::new();
+    let stats = lockstep_run(&mut session, opts.qemu_steps, &mut costs)?;
+    drop(session);
+    let max_ticks = costs.iter().copied().max().unwrap_or(0);
+    let med_ticks = median(&mut costs);
+    note(&format!("QEMU echo, {} round trips …", opts.qemu_steps));
+    let mut frame = [0u8; plantlab_shared::MAX_FRAME_LEN];
+    let n = sensor.encode(&mut frame)?;
+    let ceiling = echo_ceiling(opts.qemu_steps, &frame[..n])?;
+    figures.push(Figure::new("hil_qemu_steps_per_s", stats.steps_per_s().round(), "steps/s"));
+    figures.push(Figure::new("hil_qemu_echo_ceiling_per_s", ceiling.round(), "round trips/s"));
+    figures.push(Figure::new(
+        "hil_qemu_vs_echo_percent",
+        (100.0 * stats.steps_per_s() / ceiling).round(),
+        "%",
+    ));
+    figures.push(Figure::new(
+        "firmware_step_instructions",
+        qemu::ticks_to_instructions(med_ticks, shift).round(),
+        "instructions (median, Cortex-M4, QEMU icount)",
+    ));
+    figures.push(Figure::new(
+        "firmware_step_instructions_max",
+        qemu::ticks_to_instructions(max_ticks, shift).round(),
+        "instructions",
+    ));
+    figures.push(Figure::new("mcu_flash_bytes", size.flash as f64, "bytes"));
+    figures.push(Figure::new("mcu_static_ram_bytes", size.static_ram as f64, "bytes"));
+    Ok(figures)
+}

@@ -1,0 +1,136 @@
+//! `plantlab`: identify, control, HIL-test and diagnose precision machines.
+//!
+//! Exit codes: 0 success, 2 bad input (what is wrong and where), 1 any other failure.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use plantlab_hil::plant::PlantFileError;
+use plantlab_hil::session::FirmwareChoice;
+use plantlab_hil::transport::LinkError;
+use plantlab_host::{bench, demo};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "plantlab", version, about = "identify, control, HIL-test and diagnose precision machines")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The seed-1 XY piezo stage, closed loop: step and sinusoid, PI vs feedforward + PI.
+    Demo {
+        /// Where the controller runs: `inproc` (the firmware library in this process), `qemu`
+        /// (the MCU binary under QEMU mps2-an386), or `tcp:HOST:PORT` (a listening QEMU).
+        #[arg(long, default_value = "inproc")]
+        firmware: String,
+        /// A real board's serial port (overrides --firmware), e.g. /dev/ttyACM0.
+        #[arg(long)]
+        port: Option<String>,
+        /// Baud rate of --port.
+        #[arg(long, default_value_t = 115_200)]
+        baud: u32,
+        /// Output folder for the CSV runs and SVG plots.
+        #[arg(long, default_value_os_t = demo::default_out())]
+        out: PathBuf,
+        /// Seed of the sensor noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Switch the plant's creep off.
+        #[arg(long)]
+        no_creep: bool,
+    },
+    /// Benchmarks: one `name: value unit` line per figure.
+    Bench {
+        /// Also write the figures as JSON to FILE.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Skip the figures that need QEMU.
+        #[arg(long)]
+        no_qemu: bool,
+        /// Lockstep periods of the in-process throughput run.
+        #[arg(long, default_value_t = 1_000_000)]
+        inproc_steps: usize,
+        /// Lockstep periods of the QEMU run and round trips of the echo run.
+        #[arg(long, default_value_t = 1_000)]
+        qemu_steps: usize,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if is_bad_input(&e) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
+        }
+    }
+}
+
+/// Errors the user fixes by changing the command or its files.
+fn is_bad_input(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<PlantFileError>().is_some()
+            || matches!(
+                c.downcast_ref::<LinkError>(),
+                Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
+            )
+    })
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Demo {
+            firmware,
+            port,
+            baud,
+            out,
+            seed,
+            no_creep,
+        } => {
+            let firmware = match port {
+                Some(p) => FirmwareChoice::Serial { port: p, baud },
+                None => FirmwareChoice::parse(&firmware, baud),
+            };
+            let opts = demo::DemoOptions {
+                firmware,
+                out: out.clone(),
+                seed,
+                no_creep,
+            };
+            let results = demo::run_demo(&opts, |line| eprintln!("{line}"))?;
+            print!("{}", demo::summary_table(&results));
+            println!("wrote CSV runs and SVG plots to {}", out.display());
+            Ok(())
+        }
+        Command::Bench {
+            json,
+            no_qemu,
+            inproc_steps,
+            qemu_steps,
+        } => {
+            let opts = bench::BenchOptions {
+                inproc_steps,
+                qemu_steps,
+                no_qemu,
+            };
+            let figures = bench::run_bench(&opts, |line| eprintln!("{line}"))?;
+            for f in &figures {
+                println!("{}", f.line());
+            }
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&figures)?;
+                plantlab_hil::record::write_atomically(&path, text.as_bytes())
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,155 @@
+//! SVG plots of runs (plotters, SVG backend: text is left to the viewer, no font files needed).
+
+use crate::demo::{CaseResult, Trajectory};
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// One curve: name, colour, points.
+pub struct Curve {
+    /// Legend label.
+    pub label: String,
+    /// Line colour.
+    pub color: RGBColor,
+    /// (x, y) points.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One panel of a figure.
+pub struct Panel {
+    /// Title above the panel.
+    pub title: String,
+    /// X-axis label with unit.
+    pub x_label: String,
+    /// Y-axis label with unit.
+    pub y_label: String,
+    /// The curves.
+    pub curves: Vec<Curve>,
+}
+
+/// The colours used for reference, PI and FF+PI curves.
+pub const PALETTE: [RGBColor; 4] = [
+    RGBColor(0, 0, 0),
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+];
+
+fn bounds(curves: &[Curve]) -> ((f64, f64), (f64, f64)) {
+    let pts = curves.iter().flat_map(|c| c.points.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if x0 > x1 {
+        return ((0.0, 1.0), (0.0, 1.0));
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-12);
+    ((x0, x1.max(x0 + 1e-12)), (y0 - pad, y1 + pad))
+}
+
+/// Draw `panels` stacked vertically into an SVG at `path` (written atomically).
+pub fn write_svg(path: &Path, title: &str, panels: &[Panel]) -> anyhow::Result<()> {
+    let height = 60 + 340 * panels.len() as u32;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, height)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let root = root.titled(title, ("sans-serif", 22))?;
+        let areas = root.split_evenly((panels.len().max(1), 1));
+        for (area, panel) in areas.iter().zip(panels) {
+            let ((x0, x1), (y0, y1)) = bounds(&panel.curves);
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, ("sans-serif", 16))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(70)
+                .build_cartesian_2d(x0..x1, y0..y1)?;
+            chart
+                .configure_mesh()
+                .x_desc(panel.x_label.as_str())
+                .y_desc(panel.y_label.as_str())
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()?;
+            for c in &panel.curves {
+                let color = c.color;
+                chart
+                    .draw_series(LineSeries::new(c.points.iter().copied(), color.stroke_width(2)))?
+                    .label(c.label.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::LowerRight)
+                .draw()?;
+        }
+        root.present()?;
+    }
+    plantlab_hil::record::write_atomically(path, svg.as_bytes())?;
+    Ok(())
+}
+
+/// The demo's figures: tracking per trajectory and the hysteresis loop; returns their paths.
+pub fn demo_plots(out: &Path, results: &[CaseResult]) -> anyhow::Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    for trajectory in [Trajectory::Step, Trajectory::Sine] {
+        let cases: Vec<&CaseResult> = results
+            .iter()
+            .filter(|r| r.case.trajectory == trajectory)
+            .collect();
+        let Some(first) = cases.first() else { continue };
+        let panels: Vec<Panel> = (0..2)
+            .map(|axis| {
+                let mut curves = vec![Curve {
+                    label: "reference".into(),
+                    color: PALETTE[0],
+                    points: first.samples.iter().map(|s| (s.t * 1e3, s.r[axis] * 1e6)).collect(),
+                }];
+                for (k, r) in cases.iter().enumerate() {
+                    curves.push(Curve {
+                        label: r.case.controller_name().to_uppercase(),
+                        color: PALETTE[1 + k % 3],
+                        points: r.samples.iter().map(|s| (s.t * 1e3, s.y[axis] * 1e6)).collect(),
+                    });
+                }
+                Panel {
+                    title: format!("axis {}", ["X", "Y"][axis]),
+                    x_label: "t (ms)".into(),
+                    y_label: "displacement (µm)".into(),
+                    curves,
+                }
+            })
+            .collect();
+        let path = out.join(format!("tracking_{}.svg", trajectory.name()));
+        write_svg(&path, &format!("piezo stage, {} tracking", trajectory.name()), &panels)?;
+        written.push(path);
+    }
+    let loops: Vec<Curve> = results
+        .iter()
+        .filter(|r| r.case.trajectory == Trajectory::Sine)
+        .enumerate()
+        .map(|(k, r)| Curve {
+            label: format!("{} (X)", r.case.controller_name().to_uppercase()),
+            color: PALETTE[1 + k % 3],
+            points: r.samples.iter().map(|s| (s.u[0], s.y[0] * 1e6)).collect(),
+        })
+        .collect();
+    if !loops.is_empty() {
+        let path = out.join("hysteresis.svg");
+        let panel = Panel {
+            title: "drive voltage vs displacement, X axis, sinusoid".into(),
+            x_label: "u (V)".into(),
+            y_label: "displacement (µm)".into(),
+            curves: loops,
+        };
+        write_svg(&path, "piezo stage hysteresis loop", &[panel])?;
+        written.push(path);
+    }
+    Ok(written)
+}
