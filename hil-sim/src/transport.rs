@@ -325,7 +325,8 @@ impl Transport for SerialTransport {
 /// Test fault: flips one byte of a sent frame at a seeded rate, to exercise the bad-frame path.
 pub struct Corrupting<T> {
     inner: T,
-    rate: f64,
+    /// Probability that a sent frame is corrupted.
+    pub rate: f64,
     rng: rand_chacha::ChaCha8Rng,
     /// Frames corrupted so far.
     pub corrupted: u64,

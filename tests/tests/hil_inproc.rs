@@ -1,0 +1,216 @@
+//! End to end, in-process: the demo experiment closed loop, determinism, bad frames, bad peers.
+
+use plantlab_hil::link::Link;
+use plantlab_hil::plant::piezo_stage::PiezoStage;
+use plantlab_hil::runner::{run_lockstep, RunOptions, Sample};
+use plantlab_hil::session::{FirmwareChoice, Session};
+use plantlab_hil::transport::{Corrupting, InProcess, LinkError, Transport};
+use plantlab_host::demo::{self, Case, DemoOptions, Trajectory};
+use plantlab_shared::params::PiezoStageParams;
+use plantlab_shared::{Configure, ControllerConfig, Frame, Hello, LinkConfig, MAX_FRAME_LEN};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("plantlab-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn demo_tracks_step_and_sinusoid_and_feedforward_beats_pi() {
+    let out = temp_dir("demo");
+    let opts = DemoOptions {
+        firmware: FirmwareChoice::InProcess,
+        out: out.clone(),
+        seed: 1,
+        no_creep: false,
+    };
+    let results = demo::run_demo(&opts, |_| {}).unwrap();
+    assert_eq!(results.len(), 4);
+    for r in &results {
+        assert_eq!(r.stats.timeouts, 0);
+        assert!(r.csv.exists(), "{}", r.csv.display());
+        if r.case.trajectory == Trajectory::Step {
+            // Integral action: no steady-state error left (sensor noise is 1 nm RMS).
+            for e in &r.errors {
+                assert!(e.final_m < 0.2e-6, "{:?}: final {:e}", r.case, e.final_m);
+            }
+        }
+    }
+    let rms_x = |case: Case| {
+        results
+            .iter()
+            .find(|r| r.case == case)
+            .map(|r| r.errors[0].rms_m)
+            .unwrap()
+    };
+    let sine = |feedforward| Case {
+        trajectory: Trajectory::Sine,
+        feedforward,
+    };
+    let (pi, ff) = (rms_x(sine(false)), rms_x(sine(true)));
+    assert!(ff < 0.5e-6, "FF+PI sinusoid RMS {ff:e} m");
+    assert!(pi > 10.0 * ff, "PI {pi:e} m vs FF+PI {ff:e} m");
+    for svg in ["tracking_step.svg", "tracking_sine.svg", "hysteresis.svg"] {
+        let text = std::fs::read_to_string(out.join(svg)).unwrap();
+        assert!(text.starts_with("<svg") && text.contains("</svg>"), "{svg}");
+    }
+    let csv = std::fs::read_to_string(out.join("sine_ff_pi.csv")).unwrap();
+    let header = csv.lines().find(|l| !l.starts_with('#')).unwrap();
+    assert_eq!(header, "t,u0,u1,y0,y1,r0,r1,u_counts0,u_counts1,cost,flags");
+    assert!(csv.lines().last().unwrap().starts_with("# stats: steps=3200"));
+    let _ = std::fs::remove_dir_all(out);
+}
+
+fn run_case(link: &mut Link<impl Transport>, steps: usize, seed: u64) -> Vec<Sample> {
+    let cfg = Configure {
+        link: LinkConfig::default(),
+        controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
+    };
+    link.configure(&cfg, Duration::from_secs(1)).unwrap();
+    let mut plant = PiezoStage::new(demo::demo_plant(false)).unwrap();
+    let opts = RunOptions {
+        dt_s: demo::DT_S,
+        steps,
+        seed,
+        response_timeout: Duration::ZERO,
+    };
+    let mut samples = Vec::new();
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t, r);
+    run_lockstep(link, &mut plant, &reference, &opts, |s| samples.push(*s)).unwrap();
+    samples
+}
+
+#[test]
+fn same_seed_gives_the_same_run() {
+    let mut a = Link::new(InProcess::new());
+    let mut b = Link::new(InProcess::new());
+    a.handshake(Duration::from_secs(1)).unwrap();
+    b.handshake(Duration::from_secs(1)).unwrap();
+    let (ra, rb) = (run_case(&mut a, 2000, 7), run_case(&mut b, 2000, 7));
+    let key = |s: &Sample| (s.u_counts, s.y.map(f64::to_bits), s.flags);
+    assert!(ra.iter().map(key).eq(rb.iter().map(key)));
+    let mut c = Link::new(InProcess::new());
+    c.handshake(Duration::from_secs(1)).unwrap();
+    let rc = run_case(&mut c, 2000, 8);
+    assert!(!ra.iter().map(key).eq(rc.iter().map(key)), "another seed, other noise");
+}
+
+#[test]
+fn corrupted_frames_are_counted_and_the_run_completes() {
+    let mut link = Link::new(Corrupting::new(InProcess::new(), 0.02, 3));
+    // The handshake and configuration may themselves be hit: retry until they pass.
+    let mut ok = false;
+    for _ in 0..20 {
+        if link.handshake(Duration::from_millis(10)).is_ok() {
+            ok = true;
+            break;
+        }
+    }
+    assert!(ok);
+    let cfg = Configure {
+        link: LinkConfig {
+            timeout_ms: 60_000,
+            max_consecutive_bad_frames: 100,
+        },
+        controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
+    };
+    while link.configure(&cfg, Duration::from_millis(10)).is_err() {}
+    let before = link.transport_mut().corrupted;
+    let mut plant = PiezoStage::new(demo::demo_plant(false)).unwrap();
+    let opts = RunOptions {
+        dt_s: demo::DT_S,
+        steps: 5000,
+        seed: 1,
+        response_timeout: Duration::ZERO,
+    };
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t, r);
+    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |_| {}).unwrap();
+    // The run's own closing status request may have been corrupted: ask again, cleanly.
+    let corrupted = link.transport_mut().corrupted - before;
+    link.transport_mut().rate = 0.0;
+    let status = plantlab_shared::Status {
+        configured: true,
+        failsafe: false,
+        counters: link.counters,
+    };
+    link.send(&Frame::Status(status)).unwrap();
+    let fw = loop {
+        match link.recv(Instant::now()).unwrap() {
+            Some(Frame::Status(s)) => break s.counters,
+            Some(_) => continue,
+            None => panic!("no status"),
+        }
+    };
+    assert_eq!(stats.steps, 5000);
+    assert!(corrupted > 50, "{corrupted}");
+    // Every corrupted frame is one bad frame at the firmware (the Sensor frames among them are
+    // periods without an answer at the host).
+    assert_eq!(u64::from(fw.bad_frames()), corrupted);
+    assert!(stats.timeouts >= corrupted - 1 && stats.timeouts <= corrupted);
+    assert_eq!(stats.answered + stats.timeouts, 5000);
+}
+
+/// A peer that answers every Hello with a Hello of another protocol version.
+struct WrongVersionPeer {
+    out: Vec<u8>,
+}
+
+impl Transport for WrongVersionPeer {
+    fn send(&mut self, _bytes: &[u8]) -> Result<(), LinkError> {
+        let mut hello = Hello::new("old-firmware 0.0.1", 0, 0);
+        hello.protocol_version = 99;
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let n = Frame::Hello(hello).encode(&mut buf).unwrap();
+        self.out.extend_from_slice(&buf[..n]);
+        Ok(())
+    }
+
+    fn recv(&mut self, buf: &mut [u8], _deadline: Instant) -> Result<usize, LinkError> {
+        let n = self.out.len().min(buf.len());
+        buf[..n].copy_from_slice(&self.out[..n]);
+        self.out.drain(..n);
+        Ok(n)
+    }
+
+    fn describe(&self) -> String {
+        "wrong-version peer".into()
+    }
+}
+
+#[test]
+fn wrong_protocol_version_names_both_versions() {
+    let mut link = Link::new(WrongVersionPeer { out: Vec::new() });
+    let err = link.handshake(Duration::from_secs(1)).unwrap_err().to_string();
+    assert!(err.contains("v99"), "{err}");
+    assert!(err.contains(&format!("v{}", plantlab_shared::PROTOCOL_VERSION)), "{err}");
+    assert!(err.contains("old-firmware"), "{err}");
+}
+
+#[test]
+fn missing_serial_port_is_named() {
+    let choice = FirmwareChoice::Serial {
+        port: "/dev/ttyPLANTLAB-NOPE".into(),
+        baud: 115_200,
+    };
+    let err = Session::open(&choice).err().unwrap().to_string();
+    assert!(err.contains("/dev/ttyPLANTLAB-NOPE"), "{err}");
+}
+
+#[test]
+fn bad_configuration_is_refused_with_the_field() {
+    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
+    let mut p = PiezoStageParams::seed1(true);
+    p.axes[0].ki_v_per_m_s = f32::NAN;
+    let cfg = Configure {
+        link: LinkConfig::default(),
+        controller: ControllerConfig::PiezoStage(p),
+    };
+    let err = session
+        .link_mut()
+        .configure(&cfg, Duration::from_secs(1))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("axes[0].ki_v_per_m_s"), "{err}");
+}
