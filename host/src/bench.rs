@@ -103,11 +103,13 @@ fn lockstep_run(
         seed: 1,
         response_timeout: session.choice().response_timeout(),
     };
-    Ok(session.run(&controller, &mut plant, &reference, &opts, |s| {
-        if s.answered {
-            costs.push(s.cost)
-        }
-    })?)
+    Ok(
+        session.run(&controller, &mut plant, &reference, &opts, |s| {
+            if s.answered {
+                costs.push(s.cost)
+            }
+        })?,
+    )
 }
 
 /// Round trips per second of `frame`-sized messages through the echo firmware.
@@ -147,14 +149,29 @@ fn median(v: &mut [u32]) -> u32 {
 pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Result<Vec<Figure>> {
     let mut figures = Vec::new();
     let (sensor, actuate) = piezo_frames();
-    figures.push(Figure::new("frame_sensor_bytes", encoded_len(&sensor) as f64, "bytes"));
-    figures.push(Figure::new("frame_actuate_bytes", encoded_len(&actuate) as f64, "bytes"));
+    figures.push(Figure::new(
+        "frame_sensor_bytes",
+        encoded_len(&sensor) as f64,
+        "bytes",
+    ));
+    figures.push(Figure::new(
+        "frame_actuate_bytes",
+        encoded_len(&actuate) as f64,
+        "bytes",
+    ));
 
-    note(&format!("in-process lockstep, {} steps …", opts.inproc_steps));
+    note(&format!(
+        "in-process lockstep, {} steps …",
+        opts.inproc_steps
+    ));
     let mut session = Session::open(&FirmwareChoice::InProcess)?;
     let mut costs = Vec::with_capacity(opts.inproc_steps);
     let stats = lockstep_run(&mut session, opts.inproc_steps, &mut costs)?;
-    figures.push(Figure::new("hil_inproc_steps_per_s", stats.steps_per_s().round(), "steps/s"));
+    figures.push(Figure::new(
+        "hil_inproc_steps_per_s",
+        stats.steps_per_s().round(),
+        "steps/s",
+    ));
     figures.push(Figure::new(
         "firmware_host_step_ns",
         median(&mut costs) as f64,
@@ -194,8 +211,16 @@ fn qemu_figures(
     let mut frame = [0u8; plantlab_shared::MAX_FRAME_LEN];
     let n = sensor.encode(&mut frame)?;
     let ceiling = echo_ceiling(opts.qemu_steps, &frame[..n])?;
-    figures.push(Figure::new("hil_qemu_steps_per_s", stats.steps_per_s().round(), "steps/s"));
-    figures.push(Figure::new("hil_qemu_echo_ceiling_per_s", ceiling.round(), "round trips/s"));
+    figures.push(Figure::new(
+        "hil_qemu_steps_per_s",
+        stats.steps_per_s().round(),
+        "steps/s",
+    ));
+    figures.push(Figure::new(
+        "hil_qemu_echo_ceiling_per_s",
+        ceiling.round(),
+        "round trips/s",
+    ));
     figures.push(Figure::new(
         "hil_qemu_vs_echo_percent",
         (100.0 * stats.steps_per_s() / ceiling).round(),
@@ -212,6 +237,10 @@ fn qemu_figures(
         "instructions",
     ));
     figures.push(Figure::new("mcu_flash_bytes", size.flash as f64, "bytes"));
-    figures.push(Figure::new("mcu_static_ram_bytes", size.static_ram as f64, "bytes"));
+    figures.push(Figure::new(
+        "mcu_static_ram_bytes",
+        size.static_ram as f64,
+        "bytes",
+    ));
     Ok(figures)
 }

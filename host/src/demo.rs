@@ -94,7 +94,11 @@ impl Case {
 
     /// E.g. `sine_ff_pi`.
     pub fn name(self) -> String {
-        format!("{}_{}", self.trajectory.name(), self.controller_name().replace('+', "_"))
+        format!(
+            "{}_{}",
+            self.trajectory.name(),
+            self.controller_name().replace('+', "_")
+        )
     }
 
     /// `pi` or `ff+pi`.
@@ -176,7 +180,10 @@ pub fn demo_plant(no_creep: bool) -> StagePlant {
 }
 
 /// Run the four cases on one firmware session; write CSVs and plots into `opts.out`.
-pub fn run_demo(opts: &DemoOptions, mut progress: impl FnMut(&str)) -> anyhow::Result<Vec<CaseResult>> {
+pub fn run_demo(
+    opts: &DemoOptions,
+    mut progress: impl FnMut(&str),
+) -> anyhow::Result<Vec<CaseResult>> {
     std::fs::create_dir_all(&opts.out)?;
     let mut session = Session::open(&opts.firmware)?;
     progress(&format!("firmware: {}", session.describe()));
@@ -197,8 +204,9 @@ pub fn run_demo(opts: &DemoOptions, mut progress: impl FnMut(&str)) -> anyhow::R
         };
         let mut samples = Vec::with_capacity(run.steps);
         let reference = |t: f64, r: &mut [f64]| case.trajectory.reference(t, r);
-        let stats = session
-            .run(&controller, &mut plant, &reference, &run, |s| samples.push(*s))?;
+        let stats = session.run(&controller, &mut plant, &reference, &run, |s| {
+            samples.push(*s)
+        })?;
         let csv = opts.out.join(format!("{}.csv", case.name()));
         let meta = RunMeta {
             plant: "piezo_stage".into(),

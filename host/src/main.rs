@@ -12,7 +12,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "plantlab", version, about = "identify, control, HIL-test and diagnose precision machines")]
+#[command(
+    name = "plantlab",
+    version,
+    about = "identify, control, HIL-test and diagnose precision machines"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -76,7 +76,10 @@ pub fn write_svg(path: &Path, title: &str, panels: &[Panel]) -> anyhow::Result<(
             for c in &panel.curves {
                 let color = c.color;
                 chart
-                    .draw_series(LineSeries::new(c.points.iter().copied(), color.stroke_width(2)))?
+                    .draw_series(LineSeries::new(
+                        c.points.iter().copied(),
+                        color.stroke_width(2),
+                    ))?
                     .label(c.label.as_str())
                     .legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
@@ -109,13 +112,21 @@ pub fn demo_plots(out: &Path, results: &[CaseResult]) -> anyhow::Result<Vec<Path
                 let mut curves = vec![Curve {
                     label: "reference".into(),
                     color: PALETTE[0],
-                    points: first.samples.iter().map(|s| (s.t * 1e3, s.r[axis] * 1e6)).collect(),
+                    points: first
+                        .samples
+                        .iter()
+                        .map(|s| (s.t * 1e3, s.r[axis] * 1e6))
+                        .collect(),
                 }];
                 for (k, r) in cases.iter().enumerate() {
                     curves.push(Curve {
                         label: r.case.controller_name().to_uppercase(),
                         color: PALETTE[1 + k % 3],
-                        points: r.samples.iter().map(|s| (s.t * 1e3, s.y[axis] * 1e6)).collect(),
+                        points: r
+                            .samples
+                            .iter()
+                            .map(|s| (s.t * 1e3, s.y[axis] * 1e6))
+                            .collect(),
                     });
                 }
                 Panel {
@@ -127,7 +138,11 @@ pub fn demo_plots(out: &Path, results: &[CaseResult]) -> anyhow::Result<Vec<Path
             })
             .collect();
         let path = out.join(format!("tracking_{}.svg", trajectory.name()));
-        write_svg(&path, &format!("piezo stage, {} tracking", trajectory.name()), &panels)?;
+        write_svg(
+            &path,
+            &format!("piezo stage, {} tracking", trajectory.name()),
+            &panels,
+        )?;
         written.push(path);
     }
     let loops: Vec<Curve> = results

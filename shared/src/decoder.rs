@@ -6,11 +6,11 @@
 //! overlong run are dropped up to the next delimiter, which then reports one
 //! [`DecodeError::Oversize`].
 
+use crate::frame::LinkCounters;
 use crate::frame::{
     Frame, CRC16, MAX_FRAME_LEN, TAG_ACTUATE, TAG_CONFIGURE, TAG_ERROR, TAG_HELLO, TAG_SENSOR,
     TAG_STATUS,
 };
-use crate::frame::LinkCounters;
 
 /// Why a received frame was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

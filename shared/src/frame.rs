@@ -351,9 +351,7 @@ impl Frame {
     pub fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
         let mut raw = [0u8; MAX_PAYLOAD_LEN];
         let body_len = {
-            let (tag, body) = raw
-                .split_first_mut()
-                .ok_or(EncodeError::PayloadTooLong)?;
+            let (tag, body) = raw.split_first_mut().ok_or(EncodeError::PayloadTooLong)?;
             *tag = self.tag();
             // Leave two bytes for the CRC.
             let body_room = body
@@ -394,7 +392,7 @@ mod tests {
 
     #[test]
     fn max_frame_len_covers_cobs_overhead() {
-        assert!(MAX_FRAME_LEN >= cobs::max_encoding_length(MAX_PAYLOAD_LEN) + 1);
+        assert!(MAX_FRAME_LEN > cobs::max_encoding_length(MAX_PAYLOAD_LEN));
     }
 
     #[test]

@@ -15,6 +15,7 @@
     clippy::panic,
     clippy::indexing_slicing
 )]
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::indexing_slicing))]
 
 pub mod decoder;
 pub mod frame;

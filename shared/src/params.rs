@@ -86,7 +86,11 @@ pub struct InvalidParam {
 
 impl core::fmt::Display for InvalidParam {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "parameter `{}` = {} is out of range", self.field, self.value)
+        write!(
+            f,
+            "parameter `{}` = {} is out of range",
+            self.field, self.value
+        )
     }
 }
 
@@ -138,11 +142,7 @@ impl PiezoStageParams {
                 Err(InvalidParam { field, value })
             }
         };
-        check(
-            self.dt_s > 0.0 && self.dt_s <= 1.0,
-            "dt_s",
-            self.dt_s,
-        )?;
+        check(self.dt_s > 0.0 && self.dt_s <= 1.0, "dt_s", self.dt_s)?;
         check(
             self.sensor_lsb_m > 0.0 && self.sensor_lsb_m <= 1e-3,
             "sensor_lsb_m",

@@ -76,7 +76,11 @@ fn every_frame_kind_round_trips() {
     for frame in every_frame() {
         let bytes = encode(&frame);
         assert!(bytes.len() <= MAX_FRAME_LEN);
-        assert_eq!(bytes.iter().filter(|&&b| b == 0).count(), 1, "one delimiter");
+        assert_eq!(
+            bytes.iter().filter(|&&b| b == 0).count(),
+            1,
+            "one delimiter"
+        );
         assert_eq!(*bytes.last().unwrap(), 0);
         let got = decode_all(&bytes);
         assert_eq!(got, vec![Ok(frame.clone())]);
@@ -87,7 +91,14 @@ fn every_frame_kind_round_trips() {
 fn tags_are_explicit_and_distinct() {
     let tags: Vec<u8> = every_frame().iter().map(Frame::tag).collect();
     assert_eq!(
-        [TAG_HELLO, TAG_CONFIGURE, TAG_SENSOR, TAG_ACTUATE, TAG_STATUS, TAG_ERROR],
+        [
+            TAG_HELLO,
+            TAG_CONFIGURE,
+            TAG_SENSOR,
+            TAG_ACTUATE,
+            TAG_STATUS,
+            TAG_ERROR
+        ],
         [0x01, 0x02, 0x03, 0x04, 0x05, 0x06]
     );
     assert_eq!(tags, vec![1, 2, 2, 3, 4, 5, 6]);
@@ -163,9 +174,15 @@ fn each_kind_of_bad_frame_is_reported() {
     crc[3] ^= 0x40;
     assert_eq!(decode_all(&crc), vec![Err(DecodeError::Crc)]);
     // COBS: a code byte pointing past the end.
-    assert_eq!(decode_all(&[0x09, 0x01, 0x00]), vec![Err(DecodeError::Cobs)]);
+    assert_eq!(
+        decode_all(&[0x09, 0x01, 0x00]),
+        vec![Err(DecodeError::Cobs)]
+    );
     // Too short: one data byte.
-    assert_eq!(decode_all(&[0x02, 0x05, 0x00]), vec![Err(DecodeError::TooShort)]);
+    assert_eq!(
+        decode_all(&[0x02, 0x05, 0x00]),
+        vec![Err(DecodeError::TooShort)]
+    );
     // Oversize: a long run without a delimiter, then a good frame still decodes.
     let mut long = vec![0x07u8; MAX_FRAME_LEN * 3];
     long.push(0);
@@ -216,7 +233,10 @@ fn errors_land_in_their_counters() {
     ] {
         e.count(&mut c);
     }
-    assert_eq!((c.bad_cobs, c.bad_crc, c.bad_decode, c.oversize), (1, 2, 2, 1));
+    assert_eq!(
+        (c.bad_cobs, c.bad_crc, c.bad_decode, c.oversize),
+        (1, 2, 2, 1)
+    );
     assert_eq!(c.bad_frames(), 6);
 }
 
