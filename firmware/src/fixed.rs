@@ -26,6 +26,9 @@ const MAX_SHIFT: u32 = 62;
 pub struct Scale {
     mant: i32,
     shift: u32,
+    /// Half an output LSB, `1 << (shift − 1)` (0 when shift = 0): precomputed, it saves a
+    /// 64-bit variable shift per product on the MCU.
+    half: i64,
 }
 
 impl Scale {
@@ -44,6 +47,7 @@ impl Scale {
         Some(Self {
             mant: round_to_i64(scaled) as i32,
             shift,
+            half: if shift == 0 { 0 } else { 1i64 << (shift - 1) },
         })
     }
 
@@ -59,13 +63,8 @@ impl Scale {
     /// `x·self`, rounded to nearest, in full width.
     #[inline]
     pub fn mul_wide(self, x: i32) -> i64 {
-        let product = x as i64 * self.mant as i64;
-        if self.shift == 0 {
-            product
-        } else {
-            // |product| < 2^61, so adding half an LSB cannot overflow.
-            (product + (1i64 << (self.shift - 1))) >> self.shift
-        }
+        // |product| < 2^61, so adding half an LSB cannot overflow.
+        (x as i64 * self.mant as i64 + self.half) >> self.shift
     }
 
     /// `x·self`, rounded to nearest, saturated to `i32`.

@@ -11,6 +11,7 @@
 //! - [`piezo_stage`]: the seed-1 XY stage law.
 //! - [`controller`]: the [`controller::Controller`] trait and the run-time [`controller::Law`].
 //! - [`app`]: handshake, configuration, lockstep and failsafe over any byte transport.
+//! - `mps2` (bare-metal targets only): UART and SysTick of QEMU's mps2-an386, for the binaries.
 #![no_std]
 #![deny(
     clippy::unwrap_used,
@@ -27,5 +28,7 @@ pub mod app;
 pub mod bouc_wen;
 pub mod controller;
 pub mod fixed;
+#[cfg(target_os = "none")]
+pub mod mps2;
 pub mod pi;
 pub mod piezo_stage;

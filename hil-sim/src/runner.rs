@@ -119,7 +119,10 @@ pub fn run_lockstep<T: Transport>(
     opts: &RunOptions,
     mut record: impl FnMut(&Sample),
 ) -> Result<RunStats, LinkError> {
-    let (nu, ny) = (plant.inputs().min(MAX_CHANNELS), plant.outputs().min(MAX_CHANNELS));
+    let (nu, ny) = (
+        plant.inputs().min(MAX_CHANNELS),
+        plant.outputs().min(MAX_CHANNELS),
+    );
     let model = *plant.sensor();
     let mut sensors: Vec<NoisySensor> = (0..ny)
         .map(|i| NoisySensor::new(model, stream_seed(opts.seed, i as u64)))

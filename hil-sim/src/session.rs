@@ -53,6 +53,19 @@ impl FirmwareChoice {
         }
     }
 
+    /// Link supervision for this firmware. Under QEMU `-icount` a busy-polling firmware's clock
+    /// runs 2–4× faster than wall time, so its timeout is set long enough that host-side
+    /// scheduling stalls do not trip the failsafe.
+    pub fn link_config(&self) -> LinkConfig {
+        match self {
+            FirmwareChoice::Qemu { .. } | FirmwareChoice::Tcp { .. } => LinkConfig {
+                timeout_ms: 5_000,
+                ..LinkConfig::default()
+            },
+            _ => LinkConfig::default(),
+        }
+    }
+
     /// Response timeout suited to the transport: emulated and real links are slower.
     pub fn response_timeout(&self) -> Duration {
         match self {
@@ -129,7 +142,8 @@ impl Session {
         &mut self.link
     }
 
-    /// Configure `controller` (default link supervision) and run one experiment.
+    /// Configure `controller` (link supervision of [`FirmwareChoice::link_config`]) and run one
+    /// experiment.
     pub fn run(
         &mut self,
         controller: &ControllerConfig,
@@ -139,7 +153,7 @@ impl Session {
         record: impl FnMut(&Sample),
     ) -> Result<RunStats, LinkError> {
         let cfg = Configure {
-            link: LinkConfig::default(),
+            link: self.choice.link_config(),
             controller: controller.clone(),
         };
         self.link.configure(&cfg, Duration::from_secs(5))?;

@@ -353,7 +353,11 @@ impl<T: Transport> Transport for Corrupting<T> {
             let i = self.rng.gen_range(0..copy.len() - 1);
             // Never create or destroy a delimiter: the frame stays one frame, with a bad byte.
             let flip = self.rng.gen_range(1..=255u8);
-            copy[i] = if copy[i] ^ flip == 0 { copy[i] ^ 0xff } else { copy[i] ^ flip };
+            copy[i] = if copy[i] ^ flip == 0 {
+                copy[i] ^ 0xff
+            } else {
+                copy[i] ^ flip
+            };
             if copy[i] == 0 {
                 copy[i] = 0x55;
             }
@@ -368,7 +372,11 @@ impl<T: Transport> Transport for Corrupting<T> {
     }
 
     fn describe(&self) -> String {
-        format!("{} (corrupting {:.1} %)", self.inner.describe(), self.rate * 100.0)
+        format!(
+            "{} (corrupting {:.1} %)",
+            self.inner.describe(),
+            self.rate * 100.0
+        )
     }
 }
 

@@ -33,7 +33,7 @@ pub const MAX_FRAME_LEN: usize = MAX_PAYLOAD_LEN + MAX_PAYLOAD_LEN / 254 + 1 + 1
 /// The field layout of every frame, in declaration order; [`SCHEMA_HASH`] is its FNV-1a hash, so
 /// two sides built from different layouts refuse each other at Hello. Edit with the types.
 pub const SCHEMA: &str = "plantlab/1;\
-Hello{protocol_version:u16,schema_hash:u32,build:str24,capabilities:u32,cost_clock_hz:u32};\
+Hello{protocol_version:u16,schema_hash:u32,build:str32,capabilities:u32,cost_clock_hz:u32};\
 Configure{link:LinkConfig{timeout_ms:u32,max_consecutive_bad_frames:u16},\
 controller:enum{Off,PiezoStage{dt_s:f32,feedforward:bool,sensor_lsb_m:f32,dac_lsb_v:f32,\
 axes:[PiezoAxis{kp_v_per_m:f32,ki_v_per_m_s:f32,u_min_v:f32,u_max_v:f32,u_safe_v:f32,\

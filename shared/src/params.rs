@@ -248,7 +248,7 @@ mod tests {
         let err = p.validate().unwrap_err();
         assert_eq!(err.field, "axes[1].kp_v_per_m");
         let mut p = PiezoStageParams::seed1(true);
-        p.axes[0].u_max_v = -1.0;
+        p.axes[0].u_max_v = -40.0;
         assert_eq!(p.validate().unwrap_err().field, "axes[0].u_max_v");
         let mut p = PiezoStageParams::seed1(false);
         p.dt_s = 0.0;

@@ -161,7 +161,7 @@ fn hello_compatibility() {
     h.protocol_version += 1;
     assert!(!h.is_compatible());
     let mut h = Hello::new("a build name much longer than twenty-four", 0, 0);
-    assert_eq!(h.build.len(), 24);
+    assert_eq!(h.build.len(), 32);
     h.schema_hash ^= 1;
     assert!(!h.is_compatible());
 }

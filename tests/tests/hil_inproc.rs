@@ -59,7 +59,11 @@ fn demo_tracks_step_and_sinusoid_and_feedforward_beats_pi() {
     let csv = std::fs::read_to_string(out.join("sine_ff_pi.csv")).unwrap();
     let header = csv.lines().find(|l| !l.starts_with('#')).unwrap();
     assert_eq!(header, "t,u0,u1,y0,y1,r0,r1,u_counts0,u_counts1,cost,flags");
-    assert!(csv.lines().last().unwrap().starts_with("# stats: steps=3200"));
+    assert!(csv
+        .lines()
+        .last()
+        .unwrap()
+        .starts_with("# stats: steps=3200"));
     let _ = std::fs::remove_dir_all(out);
 }
 
@@ -94,7 +98,10 @@ fn same_seed_gives_the_same_run() {
     let mut c = Link::new(InProcess::new());
     c.handshake(Duration::from_secs(1)).unwrap();
     let rc = run_case(&mut c, 2000, 8);
-    assert!(!ra.iter().map(key).eq(rc.iter().map(key)), "another seed, other noise");
+    assert!(
+        !ra.iter().map(key).eq(rc.iter().map(key)),
+        "another seed, other noise"
+    );
 }
 
 #[test]
@@ -182,9 +189,15 @@ impl Transport for WrongVersionPeer {
 #[test]
 fn wrong_protocol_version_names_both_versions() {
     let mut link = Link::new(WrongVersionPeer { out: Vec::new() });
-    let err = link.handshake(Duration::from_secs(1)).unwrap_err().to_string();
+    let err = link
+        .handshake(Duration::from_secs(1))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("v99"), "{err}");
-    assert!(err.contains(&format!("v{}", plantlab_shared::PROTOCOL_VERSION)), "{err}");
+    assert!(
+        err.contains(&format!("v{}", plantlab_shared::PROTOCOL_VERSION)),
+        "{err}"
+    );
     assert!(err.contains("old-firmware"), "{err}");
 }
 

@@ -22,7 +22,9 @@ fn run(choice: &FirmwareChoice, feedforward: bool, steps: usize) -> Vec<Sample> 
     let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t, r);
     let mut samples = Vec::new();
     let stats = session
-        .run(&controller, &mut plant, &reference, &opts, |s| samples.push(*s))
+        .run(&controller, &mut plant, &reference, &opts, |s| {
+            samples.push(*s)
+        })
         .unwrap();
     assert_eq!(stats.timeouts, 0, "{}", stats.summary());
     samples
@@ -37,8 +39,14 @@ fn qemu_gives_the_same_actuate_sequence_as_in_process() {
         let key = |s: &Sample| (s.u_counts, s.flags);
         let a: Vec<_> = inproc.iter().map(key).collect();
         let b: Vec<_> = qemu.iter().map(key).collect();
-        assert_eq!(a, b, "feedforward {feedforward}: fixed-point path must be bit-identical");
-        assert!(qemu.iter().all(|s| s.cost > 0), "every Actuate carries its cost");
+        assert_eq!(
+            a, b,
+            "feedforward {feedforward}: fixed-point path must be bit-identical"
+        );
+        assert!(
+            qemu.iter().all(|s| s.cost > 0),
+            "every Actuate carries its cost"
+        );
     }
 }
 

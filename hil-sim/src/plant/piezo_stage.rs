@@ -138,7 +138,11 @@ impl PiezoStageParams {
             }
         }
         if self.u_max_v <= self.u_min_v {
-            return Err(InvalidPlant::new("u_max_v", self.u_max_v, "must exceed u_min_v"));
+            return Err(InvalidPlant::new(
+                "u_max_v",
+                self.u_max_v,
+                "must exceed u_min_v",
+            ));
         }
         if self.sensor.noise_rms_m < 0.0 {
             let v = self.sensor.noise_rms_m;
@@ -151,7 +155,11 @@ impl PiezoStageParams {
         if let Some(c) = &self.effects.creep {
             if !(c.per_decade.is_finite() && c.per_decade >= 0.0) {
                 let v = c.per_decade;
-                return Err(InvalidPlant::new("effects.creep.per_decade", v, "must be ≥ 0"));
+                return Err(InvalidPlant::new(
+                    "effects.creep.per_decade",
+                    v,
+                    "must be ≥ 0",
+                ));
             }
             if let Some(&t) = c.tau_s.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
                 return Err(InvalidPlant::new("effects.creep.tau_s", t, "must be > 0"));

@@ -17,7 +17,9 @@ fn main() -> std::process::ExitCode {
         Some("test") => test(),
         Some("setup") => setup(),
         _ => {
-            eprintln!("usage: cargo xtask test    set up, lint, build the MCU images, run every test");
+            eprintln!(
+                "usage: cargo xtask test    set up, lint, build the MCU images, run every test"
+            );
             eprintln!("       cargo xtask setup   only install the MCU target and QEMU");
             return std::process::ExitCode::from(2);
         }
@@ -38,7 +40,9 @@ fn cargo() -> Command {
 /// Run `cmd`, echoing it; fail with its name when it fails.
 fn run(mut cmd: Command) -> Result<()> {
     eprintln!("xtask: $ {cmd:?}");
-    let status = cmd.status().with_context(|| format!("cannot start {cmd:?}"))?;
+    let status = cmd
+        .status()
+        .with_context(|| format!("cannot start {cmd:?}"))?;
     if !status.success() {
         bail!("{cmd:?} failed ({status})");
     }
@@ -63,7 +67,9 @@ fn setup() -> Result<()> {
         Some(_) => {
             let mut cmd = Command::new("rustup");
             cmd.args(["target", "add", MCU_TARGET]);
-            run(cmd).context(format!("install the Rust target: rustup target add {MCU_TARGET}"))?;
+            run(cmd).context(format!(
+                "install the Rust target: rustup target add {MCU_TARGET}"
+            ))?;
         }
         None => bail!(
             "rustup not found: install the Rust target {MCU_TARGET} for your toolchain by hand \
@@ -98,18 +104,46 @@ fn test() -> Result<()> {
     fmt.args(["fmt", "--all", "--check"]);
     run(fmt)?;
     let mut clippy = cargo();
-    clippy.args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]);
+    clippy.args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--",
+        "-D",
+        "warnings",
+    ]);
     run(clippy)?;
     let mut clippy_mcu = cargo();
-    clippy_mcu.args(["clippy", "-p", "plantlab-firmware", "--target", MCU_TARGET, "--bins"]);
+    clippy_mcu.args([
+        "clippy",
+        "-p",
+        "plantlab-firmware",
+        "--target",
+        MCU_TARGET,
+        "--bins",
+    ]);
     clippy_mcu.args(["--", "-D", "warnings"]);
     run(clippy_mcu)?;
     let mut build_mcu = cargo();
-    build_mcu.args(["build", "--release", "-p", "plantlab-firmware", "--target", MCU_TARGET]);
+    build_mcu.args([
+        "build",
+        "--release",
+        "-p",
+        "plantlab-firmware",
+        "--target",
+        MCU_TARGET,
+    ]);
     build_mcu.arg("--bins");
     run(build_mcu)?;
     let mut schema = cargo();
-    schema.args(["run", "--quiet", "-p", "plantlab-firmware", "--bin", "plantlab-fw-qemu"]);
+    schema.args([
+        "run",
+        "--quiet",
+        "-p",
+        "plantlab-firmware",
+        "--bin",
+        "plantlab-fw-qemu",
+    ]);
     run(schema)?;
     let mut tests = cargo();
     tests.args(["test", "--workspace", "--", "--include-ignored"]);
