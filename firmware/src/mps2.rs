@@ -254,3 +254,18 @@ pub fn exit_failure() -> ! {
         cortex_m::asm::wfi();
     }
 }
+
+/// HardFault ends the run with a failure exit code, so that runners terminate.
+// SAFETY: cortex-m-rt requires the HardFault handler to be declared `unsafe`; it only ends
+// the run and never returns into the faulting code.
+#[allow(unsafe_code)]
+#[cortex_m_rt::exception]
+unsafe fn HardFault(_frame: &cortex_m_rt::ExceptionFrame) -> ! {
+    exit_failure()
+}
+
+/// A panic ends the run with a failure exit code, so that runners terminate.
+#[panic_handler]
+fn panic(_info: &core::panic::PanicInfo) -> ! {
+    exit_failure()
+}

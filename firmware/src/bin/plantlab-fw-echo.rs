@@ -7,7 +7,7 @@
 
 #[cfg(target_os = "none")]
 mod mcu {
-    use cortex_m_rt::{entry, exception, ExceptionFrame};
+    use cortex_m_rt::entry;
     use embedded_io::{Read, Write};
     use plantlab_firmware::mps2::{exit_failure, Uart0};
 
@@ -21,19 +21,6 @@ mod mcu {
             let Ok(n) = uart.read(&mut buf);
             let Ok(()) = uart.write_all(buf.get(..n).unwrap_or(&[]));
         }
-    }
-
-    // SAFETY: cortex-m-rt requires the HardFault handler to be declared `unsafe`; it only ends
-    // the run and never returns into the faulting code.
-    #[allow(unsafe_code)]
-    #[exception]
-    unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
-        exit_failure()
-    }
-
-    #[panic_handler]
-    fn panic(_info: &core::panic::PanicInfo) -> ! {
-        exit_failure()
     }
 }
 

@@ -21,7 +21,7 @@ const _: () = assert!(BUILD.len() <= 32, "build name longer than Hello's 32 byte
 
 #[cfg(target_os = "none")]
 mod mcu {
-    use cortex_m_rt::{entry, exception, ExceptionFrame};
+    use cortex_m_rt::entry;
     use plantlab_firmware::app::{self, App};
     use plantlab_firmware::mps2::{exit_failure, SysTick, Uart0};
 
@@ -38,19 +38,6 @@ mod mcu {
         let mut app = App::new(super::BUILD, systick.cycle_counter());
         // Returns only on a serial error, which this UART never reports.
         match app::run(&mut app, &mut uart, &mut clock) {}
-    }
-
-    // SAFETY: cortex-m-rt requires the HardFault handler to be declared `unsafe`; it only ends
-    // the run and never returns into the faulting code.
-    #[allow(unsafe_code)]
-    #[exception]
-    unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
-        exit_failure()
-    }
-
-    #[panic_handler]
-    fn panic(_info: &core::panic::PanicInfo) -> ! {
-        exit_failure()
     }
 }
 

@@ -61,6 +61,20 @@ fn is_root() -> bool {
 }
 
 fn setup() -> Result<()> {
+    // rustfmt and clippy, for the lint steps.
+    for (probe, component) in [("fmt", "rustfmt"), ("clippy", "clippy")] {
+        let present = cargo()
+            .args([probe, "--version"])
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if !present {
+            let mut cmd = Command::new("rustup");
+            cmd.args(["component", "add", component]);
+            run(cmd).context(format!(
+                "install {component}: rustup component add {component}"
+            ))?;
+        }
+    }
     // The MCU target.
     match output_of("rustup", &["target", "list", "--installed"]) {
         Some(list) if list.lines().any(|l| l.trim() == MCU_TARGET) => {}
