@@ -35,7 +35,7 @@ pub trait CycleCounter {
 
 /// Why outputs are held safe.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Failsafe {
+enum Failsafe {
     /// Normal operation.
     Off,
     /// No good frame within the link timeout.
@@ -89,11 +89,6 @@ impl<K: CycleCounter> App<K> {
             failsafe: self.failsafe != Failsafe::Off,
             counters: self.counters,
         }
-    }
-
-    /// Why the outputs are held safe, if they are.
-    pub fn failsafe(&self) -> Failsafe {
-        self.failsafe
     }
 
     /// Announce this build (at start-up).

@@ -1,7 +1,7 @@
 //! The `Controller` trait every control law implements, and the run-time law selection.
 
 use crate::piezo_stage::PiezoStage;
-use plantlab_shared::{Channels, ControllerConfig, ErrorCode, ErrorReport};
+use plantlab_shared::{Channels, ControllerConfig, ErrorReport};
 
 /// Result flags of one control step (a subset of [`plantlab_shared::ActuateFlags`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -16,8 +16,6 @@ pub struct StepFlags {
 /// apart from a resettable state. `step` never allocates and never panics; its outputs are
 /// always within the configured limits.
 pub trait Controller {
-    /// Measured channels the law reads (and as many references).
-    fn inputs(&self) -> usize;
     /// One control step: measurements `y` and references `r` in sensor counts, outputs written
     /// to `u` in DAC counts.
     fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags;
@@ -50,25 +48,9 @@ impl Law {
             ControllerConfig::PiezoStage(p) => PiezoStage::new(p).map(Law::PiezoStage),
         }
     }
-
-    /// Capability check helper: the error for a law this build lacks.
-    pub fn unsupported(config: &ControllerConfig) -> ErrorReport {
-        ErrorReport::new(
-            ErrorCode::UnsupportedLaw,
-            "controller",
-            config.law_index() as f32,
-        )
-    }
 }
 
 impl Controller for Law {
-    fn inputs(&self) -> usize {
-        match self {
-            Law::Off => 0,
-            Law::PiezoStage(c) => c.inputs(),
-        }
-    }
-
     fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
         match self {
             Law::Off => {

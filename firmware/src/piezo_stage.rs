@@ -85,10 +85,6 @@ impl PiezoStage {
 }
 
 impl Controller for PiezoStage {
-    fn inputs(&self) -> usize {
-        AXES
-    }
-
     fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
         if y.len() < AXES || r.len() < AXES {
             self.safe_output(u);

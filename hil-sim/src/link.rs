@@ -25,8 +25,6 @@ pub struct Link<T> {
     pub sent: u64,
     /// Bytes sent and received.
     pub bytes: (u64, u64),
-    /// The firmware's Hello, after [`Link::handshake`].
-    pub peer: Option<Hello>,
 }
 
 impl<T: Transport> Link<T> {
@@ -42,7 +40,6 @@ impl<T: Transport> Link<T> {
             counters: LinkCounters::default(),
             sent: 0,
             bytes: (0, 0),
-            peer: None,
         }
     }
 
@@ -92,61 +89,83 @@ impl<T: Transport> Link<T> {
         }
     }
 
+    /// Send `request`, then hand each received frame to `pick` until it takes one; the frames
+    /// it declines are passed over. `Ok(None)` when `timeout` passes first.
+    pub fn exchange<R>(
+        &mut self,
+        request: &Frame,
+        timeout: Duration,
+        mut pick: impl FnMut(Frame) -> Option<R>,
+    ) -> Result<Option<R>, LinkError> {
+        self.send(request)?;
+        let deadline = Instant::now() + timeout;
+        while let Some(frame) = self.recv(deadline)? {
+            if let Some(taken) = pick(frame) {
+                return Ok(Some(taken));
+            }
+        }
+        Ok(None)
+    }
+
+    fn timeout(&self, what: &'static str, waited: Duration) -> LinkError {
+        LinkError::Timeout {
+            what,
+            waited,
+            transport: self.describe(),
+        }
+    }
+
     /// Send the host's Hello and wait for the firmware's; refuse an incompatible firmware with
     /// an error naming both versions.
     pub fn handshake(&mut self, timeout: Duration) -> Result<Hello, LinkError> {
-        self.send(&Frame::Hello(Hello::new(HOST_BUILD, 0, 0)))?;
-        let deadline = Instant::now() + timeout;
-        loop {
-            match self.recv(deadline)? {
-                Some(Frame::Hello(h)) => {
-                    if !h.is_compatible() {
-                        return Err(LinkError::VersionMismatch {
-                            build: h.build.to_string(),
-                            firmware_version: h.protocol_version,
-                            firmware_schema: h.schema_hash,
-                            host_version: PROTOCOL_VERSION,
-                            host_schema: SCHEMA_HASH,
-                        });
-                    }
-                    self.peer = Some(h.clone());
-                    return Ok(h);
-                }
-                Some(_) => continue,
-                None => {
-                    return Err(LinkError::Timeout {
-                        what: "Hello",
-                        waited: timeout,
-                        transport: self.describe(),
-                    })
-                }
-            }
+        let hello = Frame::Hello(Hello::new(HOST_BUILD, 0, 0));
+        let h = self
+            .exchange(&hello, timeout, |f| match f {
+                Frame::Hello(h) => Some(h),
+                _ => None,
+            })?
+            .ok_or_else(|| self.timeout("Hello", timeout))?;
+        if !h.is_compatible() {
+            return Err(LinkError::VersionMismatch {
+                build: h.build.to_string(),
+                firmware_version: h.protocol_version,
+                firmware_schema: h.schema_hash,
+                host_version: PROTOCOL_VERSION,
+                host_schema: SCHEMA_HASH,
+            });
         }
+        Ok(h)
     }
 
     /// Send a Configure and wait for the firmware to accept it (Status) or refuse it (Error).
     pub fn configure(&mut self, cfg: &Configure, timeout: Duration) -> Result<Status, LinkError> {
-        self.send(&Frame::Configure(cfg.clone()))?;
-        let deadline = Instant::now() + timeout;
-        loop {
-            match self.recv(deadline)? {
-                Some(Frame::Status(s)) if s.configured => return Ok(s),
-                Some(Frame::Error(e)) => {
-                    return Err(LinkError::Configuration {
-                        code: e.code,
-                        field: e.field.to_string(),
-                        value: e.value,
-                    })
-                }
-                Some(_) => continue,
-                None => {
-                    return Err(LinkError::Timeout {
-                        what: "answer to Configure",
-                        waited: timeout,
-                        transport: self.describe(),
-                    })
-                }
-            }
-        }
+        let answer = self.exchange(&Frame::Configure(cfg.clone()), timeout, |f| match f {
+            Frame::Status(s) if s.configured => Some(Ok(s)),
+            Frame::Error(e) => Some(Err(LinkError::Configuration {
+                code: e.code,
+                field: e.field.to_string(),
+                value: e.value,
+            })),
+            _ => None,
+        })?;
+        answer.unwrap_or_else(|| Err(self.timeout("answer to Configure", timeout)))
+    }
+
+    /// The frame that asks the firmware for its Status (a Status carrying the host's counters).
+    pub fn status_request(&self) -> Frame {
+        Frame::Status(Status {
+            configured: true,
+            failsafe: false,
+            counters: self.counters,
+        })
+    }
+
+    /// Ask the firmware for its Status; `Ok(None)` when none arrives within `timeout`.
+    pub fn request_status(&mut self, timeout: Duration) -> Result<Option<Status>, LinkError> {
+        let request = self.status_request();
+        self.exchange(&request, timeout, |f| match f {
+            Frame::Status(s) => Some(s),
+            _ => None,
+        })
     }
 }

@@ -2,8 +2,9 @@
 //! with its UART0 wired to a TCP socket this process listens on, and reading the image's size.
 //!
 //! Step cost: QEMU runs with `-icount shift=N`, so every instruction takes exactly 2^N ns of
-//! virtual time, and the firmware's SysTick (25 MHz core clock, 40 ns a tick) counts
-//! `2^N / 40` ticks per instruction: instructions = ticks × 40 / 2^N, deterministically.
+//! virtual time, and the firmware's SysTick (on the core clock its Hello names, 25 MHz on
+//! mps2-an386: 40 ns a tick) counts `2^N / 40` ticks per instruction:
+//! instructions = ticks × 40 / 2^N, deterministically.
 
 use crate::transport::{LinkError, TcpTransport};
 use std::io::Read;
@@ -20,12 +21,10 @@ pub const FIRMWARE_BIN: &str = "plantlab-fw-qemu";
 pub const ECHO_BIN: &str = "plantlab-fw-echo";
 /// `-icount shift` the launcher uses: 64 ns of virtual time per instruction.
 pub const ICOUNT_SHIFT: u32 = 6;
-/// Core clock of mps2-an386, Hz (SysTick on the processor clock).
-pub const MPS2_CORE_HZ: u32 = 25_000_000;
 
-/// Instructions executed for `ticks` SysTick ticks under `-icount shift=shift`.
-pub fn ticks_to_instructions(ticks: u32, shift: u32) -> f64 {
-    ticks as f64 * (1e9 / MPS2_CORE_HZ as f64) / f64::from(1u32 << shift)
+/// Instructions executed for `ticks` of a `clock_hz` cost clock under `-icount shift=shift`.
+pub fn ticks_to_instructions(ticks: u32, clock_hz: u32, shift: u32) -> f64 {
+    ticks as f64 * (1e9 / f64::from(clock_hz.max(1))) / f64::from(1u32 << shift)
 }
 
 /// The workspace root (where `Cargo.toml` and `target/` are).
@@ -102,8 +101,8 @@ impl Default for QemuOptions {
 /// A running QEMU with the firmware's UART0 connected; killed on drop.
 pub struct Qemu {
     child: Child,
-    /// The UART0 byte stream.
-    pub transport: Option<TcpTransport>,
+    /// The UART0 byte stream, until taken.
+    transport: Option<TcpTransport>,
     /// The `-icount shift` in use.
     pub icount_shift: Option<u32>,
 }
@@ -241,8 +240,8 @@ mod tests {
     #[test]
     fn tick_conversion_matches_icount() {
         // shift 6: 64 ns per instruction = 1.6 ticks of 40 ns.
-        assert!((ticks_to_instructions(480, 6) - 300.0).abs() < 1e-9);
-        assert!((ticks_to_instructions(1, 0) - 40.0).abs() < 1e-9);
+        assert!((ticks_to_instructions(480, 25_000_000, 6) - 300.0).abs() < 1e-9);
+        assert!((ticks_to_instructions(1, 25_000_000, 0) - 40.0).abs() < 1e-9);
     }
 
     #[test]

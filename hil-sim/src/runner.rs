@@ -128,13 +128,13 @@ pub fn run_lockstep<T: Transport>(
         .map(|i| NoisySensor::new(model, stream_seed(opts.seed, i as u64)))
         .collect();
     let dac_lsb = plant.dac_lsb();
-    let (u_lo, _) = plant.input_limits();
+    let (u_lo, u_hi) = plant.input_limits();
     let mut stats = RunStats::default();
     let start = Instant::now();
     let bytes0 = link.bytes;
     let counters0 = link.counters;
-    let mut u_si = [u_lo.max(0.0).min(plant.input_limits().1); MAX_CHANNELS];
-    let mut u_counts = [0i32; MAX_CHANNELS];
+    // Until the first answer the drive holds at 0 (or the nearest limit).
+    let mut u_counts = [to_counts(0.0f64.clamp(u_lo, u_hi), dac_lsb); MAX_CHANNELS];
     let mut y_true = [0.0; MAX_CHANNELS];
     let mut r_si = [0.0; MAX_CHANNELS];
     let mut last_answered: Option<u32> = None;
@@ -161,7 +161,7 @@ pub fn run_lockstep<T: Transport>(
         let deadline = Instant::now() + opts.response_timeout;
         let mut sample = Sample {
             t,
-            u: u_si,
+            u: [0.0; MAX_CHANNELS],
             y: y_meas,
             r: r_si,
             u_counts,
@@ -172,11 +172,9 @@ pub fn run_lockstep<T: Transport>(
         loop {
             match link.recv(deadline)? {
                 Some(Frame::Actuate(a)) if a.seq == seq => {
-                    for (i, &c) in a.u.iter().take(nu).enumerate() {
-                        u_counts[i] = c;
-                        u_si[i] = c as f64 * dac_lsb;
+                    for (slot, &c) in u_counts.iter_mut().zip(a.u.iter().take(nu)) {
+                        *slot = c;
                     }
-                    sample.u = u_si;
                     sample.u_counts = u_counts;
                     sample.cost = a.cost;
                     sample.flags = a.flags.0;
@@ -203,27 +201,25 @@ pub fn run_lockstep<T: Transport>(
                 }
             }
         }
+        sample.u = u_counts.map(|c| c as f64 * dac_lsb);
         record(&sample);
-        plant.advance(&u_si[..nu], opts.dt_s);
+        plant.advance(&sample.u[..nu], opts.dt_s);
         stats.steps += 1;
     }
     stats.wall_s = start.elapsed().as_secs_f64();
     // Ask the firmware for its counters: it answers a Status with its own.
-    link.send(&Frame::Status(Status {
-        configured: true,
-        failsafe: false,
-        counters: link.counters,
-    }))?;
-    let deadline = Instant::now() + opts.response_timeout.max(Duration::from_millis(200));
-    while let Some(frame) = link.recv(deadline)? {
-        match frame {
-            Frame::Status(s) => {
-                stats.firmware = Some(s);
-                break;
-            }
-            Frame::Actuate(_) => stats.stale_dropped += 1,
-            _ => {}
+    let request = link.status_request();
+    let wait = opts.response_timeout.max(Duration::from_millis(200));
+    let status = link.exchange(&request, wait, |frame| match frame {
+        Frame::Status(s) => Some(s),
+        Frame::Actuate(_) => {
+            stats.stale_dropped += 1;
+            None
         }
+        _ => None,
+    })?;
+    if status.is_some() {
+        stats.firmware = status;
     }
     stats.host_rx = diff_counters(&link.counters, &counters0);
     stats.bytes = (link.bytes.0 - bytes0.0, link.bytes.1 - bytes0.1);

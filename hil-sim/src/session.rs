@@ -132,11 +132,6 @@ impl Session {
         format!("{} over {}", self.hello.build, self.link.describe())
     }
 
-    /// Which firmware this is.
-    pub fn choice(&self) -> &FirmwareChoice {
-        &self.choice
-    }
-
     /// The framed link (for tests and benchmarks that talk frames directly).
     pub fn link_mut(&mut self) -> &mut Link<Box<dyn Transport>> {
         &mut self.link

@@ -191,11 +191,46 @@ impl Transport for InProcess {
     }
 }
 
-/// A TCP connection to the firmware's serial port (QEMU `-serial tcp:…`).
-pub struct TcpTransport {
-    stream: TcpStream,
+/// A byte stream whose reads can wait a bounded time: a TCP socket or a serial port.
+pub trait TimedStream: Read + Write {
+    /// What kind of stream this is, for messages (`tcp`, `serial`).
+    const KIND: &'static str;
+    /// A read of 0 bytes means the peer closed the stream (TCP), not that nothing came.
+    const ZERO_READ_IS_EOF: bool;
+    /// Let the next read wait at most `wait` (non-zero).
+    fn set_read_wait(&mut self, wait: Duration) -> std::io::Result<()>;
+}
+
+impl TimedStream for TcpStream {
+    const KIND: &'static str = "tcp";
+    const ZERO_READ_IS_EOF: bool = true;
+
+    fn set_read_wait(&mut self, wait: Duration) -> std::io::Result<()> {
+        self.set_read_timeout(Some(wait))
+    }
+}
+
+impl TimedStream for Box<dyn serialport::SerialPort> {
+    const KIND: &'static str = "serial";
+    const ZERO_READ_IS_EOF: bool = false;
+
+    fn set_read_wait(&mut self, wait: Duration) -> std::io::Result<()> {
+        self.set_timeout(wait).map_err(std::io::Error::from)
+    }
+}
+
+/// A [`Transport`] over a [`TimedStream`].
+pub struct StreamTransport<S> {
+    stream: S,
+    /// The peer address or port path, for messages.
     peer: String,
 }
+
+/// A TCP connection to the firmware's serial port (QEMU `-serial tcp:…`).
+pub type TcpTransport = StreamTransport<TcpStream>;
+
+/// A serial port: a real board's virtual COM port, or QEMU's `-serial pty`.
+pub type SerialTransport = StreamTransport<Box<dyn serialport::SerialPort>>;
 
 impl TcpTransport {
     /// Connect to a listening QEMU (`-serial tcp:ADDR,server=on,wait=on,nodelay=on`).
@@ -235,7 +270,24 @@ impl TcpTransport {
     }
 }
 
-impl Transport for TcpTransport {
+impl SerialTransport {
+    /// Open `path` at `baud` bit/s, 8N1.
+    pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
+        let stream = serialport::new(path, baud)
+            .timeout(Duration::from_millis(100))
+            .open()
+            .map_err(|source| LinkError::SerialOpen {
+                port: path.to_string(),
+                source,
+            })?;
+        Ok(Self {
+            stream,
+            peer: path.to_string(),
+        })
+    }
+}
+
+impl<S: TimedStream> Transport for StreamTransport<S> {
     fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         self.stream
             .write_all(bytes)
@@ -250,12 +302,13 @@ impl Transport for TcpTransport {
         if left.is_zero() {
             return Ok(0);
         }
-        let _ = self.stream.set_read_timeout(Some(left));
+        let _ = self.stream.set_read_wait(left);
+        let closed = || LinkError::Io {
+            what: format!("receive from {}", self.peer),
+            source: ErrorKind::UnexpectedEof.into(),
+        };
         match self.stream.read(buf) {
-            Ok(0) => Err(LinkError::Io {
-                what: format!("receive from {}", self.peer),
-                source: ErrorKind::UnexpectedEof.into(),
-            }),
+            Ok(0) if S::ZERO_READ_IS_EOF => Err(closed()),
             Ok(n) => Ok(n),
             Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Ok(0),
             Err(source) => Err(LinkError::Io {
@@ -266,59 +319,7 @@ impl Transport for TcpTransport {
     }
 
     fn describe(&self) -> String {
-        format!("tcp {}", self.peer)
-    }
-}
-
-/// A serial port: a real board's virtual COM port, or QEMU's `-serial pty`.
-pub struct SerialTransport {
-    port: Box<dyn serialport::SerialPort>,
-    path: String,
-}
-
-impl SerialTransport {
-    /// Open `path` at `baud` bit/s, 8N1.
-    pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
-        let port = serialport::new(path, baud)
-            .timeout(Duration::from_millis(100))
-            .open()
-            .map_err(|source| LinkError::SerialOpen {
-                port: path.to_string(),
-                source,
-            })?;
-        Ok(Self {
-            port,
-            path: path.to_string(),
-        })
-    }
-}
-
-impl Transport for SerialTransport {
-    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
-        self.port.write_all(bytes).map_err(|source| LinkError::Io {
-            what: format!("send to {}", self.path),
-            source,
-        })
-    }
-
-    fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> Result<usize, LinkError> {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return Ok(0);
-        }
-        let _ = self.port.set_timeout(left);
-        match self.port.read(buf) {
-            Ok(n) => Ok(n),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Ok(0),
-            Err(source) => Err(LinkError::Io {
-                what: format!("receive from {}", self.path),
-                source,
-            }),
-        }
-    }
-
-    fn describe(&self) -> String {
-        format!("serial {}", self.path)
+        format!("{} {}", S::KIND, self.peer)
     }
 }
 
@@ -351,16 +352,14 @@ impl<T: Transport> Transport for Corrupting<T> {
         if bytes.len() > 1 && self.rng.gen_bool(self.rate.clamp(0.0, 1.0)) {
             let mut copy = bytes.to_vec();
             let i = self.rng.gen_range(0..copy.len() - 1);
-            // Never create or destroy a delimiter: the frame stays one frame, with a bad byte.
-            let flip = self.rng.gen_range(1..=255u8);
-            copy[i] = if copy[i] ^ flip == 0 {
-                copy[i] ^ 0xff
-            } else {
-                copy[i] ^ flip
+            let byte = copy[i];
+            let flipped = byte ^ self.rng.gen_range(1..=255u8);
+            // Never create a delimiter: the frame stays one frame, with a bad byte.
+            copy[i] = match flipped {
+                0 if byte != 0xff => !byte,
+                0 => 0x55,
+                _ => flipped,
             };
-            if copy[i] == 0 {
-                copy[i] = 0x55;
-            }
             self.corrupted += 1;
             return self.inner.send(&copy);
         }

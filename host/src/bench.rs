@@ -5,7 +5,7 @@
 use crate::demo::{demo_plant, Trajectory, DT_S};
 use plantlab_hil::plant::piezo_stage::PiezoStage;
 use plantlab_hil::qemu::{self, Qemu, QemuOptions};
-use plantlab_hil::runner::RunOptions;
+use plantlab_hil::runner::{RunOptions, RunStats};
 use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_hil::transport::{LinkError, Transport};
 use plantlab_shared::params::PiezoStageParams;
@@ -64,8 +64,8 @@ impl Default for BenchOptions {
     }
 }
 
-/// Full-stroke piezo-stage frames, as the lockstep sends them.
-pub fn piezo_frames() -> (Frame, Frame) {
+/// Full-stroke piezo-stage Sensor and Actuate frames, encoded as the lockstep sends them.
+pub fn piezo_wire_frames() -> (Vec<u8>, Vec<u8>) {
     let ch = |v: i32| Channels::from_slice(&[v, v]).unwrap_or_default();
     let sensor = Frame::Sensor(Sensor {
         seq: 99_999,
@@ -79,20 +79,39 @@ pub fn piezo_frames() -> (Frame, Frame) {
         cost: 500,
         flags: ActuateFlags(0),
     });
-    (sensor, actuate)
+    let encode = |frame: &Frame| {
+        let mut buf = [0u8; plantlab_shared::MAX_FRAME_LEN];
+        let n = frame.encode(&mut buf).unwrap_or(0);
+        buf[..n].to_vec()
+    };
+    (encode(&sensor), encode(&actuate))
 }
 
-fn encoded_len(frame: &Frame) -> usize {
-    let mut buf = [0u8; plantlab_shared::MAX_FRAME_LEN];
-    frame.encode(&mut buf).unwrap_or(0)
+/// What one lockstep measurement gives.
+struct Lockstep {
+    stats: RunStats,
+    /// Step costs of the answered periods, ascending.
+    costs: Vec<u32>,
+    /// The firmware's cost clock, Hz (0: nanoseconds).
+    cost_clock_hz: u32,
+    /// `-icount shift` when under QEMU.
+    icount_shift: Option<u32>,
 }
 
-/// Run one lockstep experiment of `steps` periods (the sinusoid, repeated) on `session`.
-fn lockstep_run(
-    session: &mut Session,
-    steps: usize,
-    costs: &mut Vec<u32>,
-) -> anyhow::Result<plantlab_hil::runner::RunStats> {
+impl Lockstep {
+    fn median_cost(&self) -> u32 {
+        self.costs.get(self.costs.len() / 2).copied().unwrap_or(0)
+    }
+
+    fn max_cost(&self) -> u32 {
+        self.costs.last().copied().unwrap_or(0)
+    }
+}
+
+/// Open `choice` and run `steps` lockstep periods (the sinusoid, repeated); the session (and
+/// any QEMU) is closed again before this returns.
+fn measure_lockstep(choice: &FirmwareChoice, steps: usize) -> anyhow::Result<Lockstep> {
+    let mut session = Session::open(choice)?;
     let mut plant = PiezoStage::new(demo_plant(false))?;
     let controller = ControllerConfig::PiezoStage(PiezoStageParams::seed1(true));
     let period = Trajectory::Sine.duration_s();
@@ -101,15 +120,21 @@ fn lockstep_run(
         dt_s: DT_S,
         steps,
         seed: 1,
-        response_timeout: session.choice().response_timeout(),
+        response_timeout: choice.response_timeout(),
     };
-    Ok(
-        session.run(&controller, &mut plant, &reference, &opts, |s| {
-            if s.answered {
-                costs.push(s.cost)
-            }
-        })?,
-    )
+    let mut costs = Vec::with_capacity(steps);
+    let stats = session.run(&controller, &mut plant, &reference, &opts, |s| {
+        if s.answered {
+            costs.push(s.cost)
+        }
+    })?;
+    costs.sort_unstable();
+    Ok(Lockstep {
+        stats,
+        costs,
+        cost_clock_hz: session.hello().cost_clock_hz,
+        icount_shift: session.icount_shift(),
+    })
 }
 
 /// Round trips per second of `frame`-sized messages through the echo firmware.
@@ -140,41 +165,27 @@ fn echo_ceiling(round_trips: usize, frame: &[u8]) -> Result<f64, LinkError> {
     Ok(round_trips as f64 / start.elapsed().as_secs_f64())
 }
 
-fn median(v: &mut [u32]) -> u32 {
-    v.sort_unstable();
-    v.get(v.len() / 2).copied().unwrap_or(0)
-}
-
 /// Run the benchmarks; `note` receives progress and skip notices.
 pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Result<Vec<Figure>> {
-    let mut figures = Vec::new();
-    let (sensor, actuate) = piezo_frames();
-    figures.push(Figure::new(
-        "frame_sensor_bytes",
-        encoded_len(&sensor) as f64,
-        "bytes",
-    ));
-    figures.push(Figure::new(
-        "frame_actuate_bytes",
-        encoded_len(&actuate) as f64,
-        "bytes",
-    ));
+    let (sensor, actuate) = piezo_wire_frames();
+    let mut figures = vec![
+        Figure::new("frame_sensor_bytes", sensor.len() as f64, "bytes"),
+        Figure::new("frame_actuate_bytes", actuate.len() as f64, "bytes"),
+    ];
 
     note(&format!(
         "in-process lockstep, {} steps …",
         opts.inproc_steps
     ));
-    let mut session = Session::open(&FirmwareChoice::InProcess)?;
-    let mut costs = Vec::with_capacity(opts.inproc_steps);
-    let stats = lockstep_run(&mut session, opts.inproc_steps, &mut costs)?;
+    let inproc = measure_lockstep(&FirmwareChoice::InProcess, opts.inproc_steps)?;
     figures.push(Figure::new(
         "hil_inproc_steps_per_s",
-        stats.steps_per_s().round(),
+        inproc.stats.steps_per_s().round(),
         "steps/s",
     ));
     figures.push(Figure::new(
         "firmware_host_step_ns",
-        median(&mut costs) as f64,
+        inproc.median_cost() as f64,
         "ns (median, in-process law step)",
     ));
 
@@ -191,56 +202,41 @@ pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Res
 
 fn qemu_figures(
     opts: &BenchOptions,
-    sensor: &Frame,
+    sensor: &[u8],
     note: &mut impl FnMut(&str),
 ) -> anyhow::Result<Vec<Figure>> {
-    let mut figures = Vec::new();
     note(&format!("QEMU lockstep, {} steps …", opts.qemu_steps));
     let elf = qemu::build_firmware(qemu::FIRMWARE_BIN)?;
     let size = qemu::image_size(&elf)?;
-    let mut session = Session::open(&FirmwareChoice::Qemu {
-        elf: Some(elf.clone()),
-    })?;
-    let shift = session.icount_shift().unwrap_or(qemu::ICOUNT_SHIFT);
-    let mut costs = Vec::new();
-    let stats = lockstep_run(&mut session, opts.qemu_steps, &mut costs)?;
-    drop(session);
-    let max_ticks = costs.iter().copied().max().unwrap_or(0);
-    let med_ticks = median(&mut costs);
+    let run = measure_lockstep(&FirmwareChoice::Qemu { elf: Some(elf) }, opts.qemu_steps)?;
+    let shift = run.icount_shift.unwrap_or(qemu::ICOUNT_SHIFT);
+    let instructions = |ticks| qemu::ticks_to_instructions(ticks, run.cost_clock_hz, shift);
     note(&format!("QEMU echo, {} round trips …", opts.qemu_steps));
-    let mut frame = [0u8; plantlab_shared::MAX_FRAME_LEN];
-    let n = sensor.encode(&mut frame)?;
-    let ceiling = echo_ceiling(opts.qemu_steps, &frame[..n])?;
-    figures.push(Figure::new(
-        "hil_qemu_steps_per_s",
-        stats.steps_per_s().round(),
-        "steps/s",
-    ));
-    figures.push(Figure::new(
-        "hil_qemu_echo_ceiling_per_s",
-        ceiling.round(),
-        "round trips/s",
-    ));
-    figures.push(Figure::new(
-        "hil_qemu_vs_echo_percent",
-        (100.0 * stats.steps_per_s() / ceiling).round(),
-        "%",
-    ));
-    figures.push(Figure::new(
-        "firmware_step_instructions",
-        qemu::ticks_to_instructions(med_ticks, shift).round(),
-        "instructions (median, Cortex-M4, QEMU icount)",
-    ));
-    figures.push(Figure::new(
-        "firmware_step_instructions_max",
-        qemu::ticks_to_instructions(max_ticks, shift).round(),
-        "instructions",
-    ));
-    figures.push(Figure::new("mcu_flash_bytes", size.flash as f64, "bytes"));
-    figures.push(Figure::new(
-        "mcu_static_ram_bytes",
-        size.static_ram as f64,
-        "bytes",
-    ));
-    Ok(figures)
+    let ceiling = echo_ceiling(opts.qemu_steps, sensor)?;
+    let steps_per_s = run.stats.steps_per_s();
+    Ok(vec![
+        Figure::new("hil_qemu_steps_per_s", steps_per_s.round(), "steps/s"),
+        Figure::new(
+            "hil_qemu_echo_ceiling_per_s",
+            ceiling.round(),
+            "round trips/s",
+        ),
+        Figure::new(
+            "hil_qemu_vs_echo_percent",
+            (100.0 * steps_per_s / ceiling).round(),
+            "%",
+        ),
+        Figure::new(
+            "firmware_step_instructions",
+            instructions(run.median_cost()).round(),
+            "instructions (median, Cortex-M4, QEMU icount)",
+        ),
+        Figure::new(
+            "firmware_step_instructions_max",
+            instructions(run.max_cost()).round(),
+            "instructions",
+        ),
+        Figure::new("mcu_flash_bytes", size.flash as f64, "bytes"),
+        Figure::new("mcu_static_ram_bytes", size.static_ram as f64, "bytes"),
+    ])
 }

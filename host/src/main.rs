@@ -4,7 +4,6 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use plantlab_hil::plant::PlantFileError;
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
 use plantlab_host::{bench, demo};
@@ -78,14 +77,14 @@ fn main() -> ExitCode {
     }
 }
 
-/// Errors the user fixes by changing the command or its files.
+/// Errors the user fixes by changing the command: a port that does not open, a configuration
+/// the firmware refuses.
 fn is_bad_input(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
-        c.downcast_ref::<PlantFileError>().is_some()
-            || matches!(
-                c.downcast_ref::<LinkError>(),
-                Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
-            )
+        matches!(
+            c.downcast_ref::<LinkError>(),
+            Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
+        )
     })
 }
 

@@ -6,10 +6,9 @@
 //! overlong run are dropped up to the next delimiter, which then reports one
 //! [`DecodeError::Oversize`].
 
-use crate::frame::LinkCounters;
 use crate::frame::{
-    Frame, CRC16, MAX_FRAME_LEN, TAG_ACTUATE, TAG_CONFIGURE, TAG_ERROR, TAG_HELLO, TAG_SENSOR,
-    TAG_STATUS,
+    Frame, LinkCounters, CRC16, MAX_FRAME_LEN, TAG_ACTUATE, TAG_CONFIGURE, TAG_ERROR, TAG_HELLO,
+    TAG_SENSOR, TAG_STATUS,
 };
 
 /// Why a received frame was rejected.
@@ -80,12 +79,6 @@ impl FrameDecoder {
             len: 0,
             overflowed: false,
         }
-    }
-
-    /// Forget any partial frame.
-    pub fn reset(&mut self) {
-        self.len = 0;
-        self.overflowed = false;
     }
 
     /// Bytes of the current partial frame.

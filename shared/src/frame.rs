@@ -98,16 +98,10 @@ pub struct Hello {
 impl Hello {
     /// A Hello of this build of the protocol with the given build name and capabilities.
     pub fn new(build: &str, capabilities: u32, cost_clock_hz: u32) -> Self {
-        let mut name = heapless::String::new();
-        for c in build.chars() {
-            if name.push(c).is_err() {
-                break;
-            }
-        }
         Self {
             protocol_version: PROTOCOL_VERSION,
             schema_hash: SCHEMA_HASH,
-            build: name,
+            build: truncated(build),
             capabilities,
             cost_clock_hz,
         }
@@ -117,6 +111,17 @@ impl Hello {
     pub fn is_compatible(&self) -> bool {
         self.protocol_version == PROTOCOL_VERSION && self.schema_hash == SCHEMA_HASH
     }
+}
+
+/// The longest prefix of `text` (whole characters) that fits `N` bytes.
+fn truncated<const N: usize>(text: &str) -> heapless::String<N> {
+    let mut out = heapless::String::new();
+    for c in text.chars() {
+        if out.push(c).is_err() {
+            break;
+        }
+    }
+    out
 }
 
 /// Link supervision settings of the firmware.
@@ -144,16 +149,6 @@ pub enum ControllerConfig {
     Off,
     /// XY piezo stage: per-axis PI with anti-windup plus Bouc–Wen inverse feedforward (seed 1).
     PiezoStage(PiezoStageParams),
-}
-
-impl ControllerConfig {
-    /// Wire index of the law, also its bit in [`Hello::capabilities`].
-    pub fn law_index(&self) -> u32 {
-        match self {
-            ControllerConfig::Off => 0,
-            ControllerConfig::PiezoStage(_) => 1,
-        }
-    }
 }
 
 /// Select and parameterise the firmware's control law.
@@ -280,15 +275,9 @@ pub struct ErrorReport {
 impl ErrorReport {
     /// A report of `code` about `field` holding `value`.
     pub fn new(code: ErrorCode, field: &str, value: f32) -> Self {
-        let mut name = heapless::String::new();
-        for c in field.chars() {
-            if name.push(c).is_err() {
-                break;
-            }
-        }
         Self {
             code,
-            field: name,
+            field: truncated(field),
             value,
         }
     }

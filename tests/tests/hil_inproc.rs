@@ -137,19 +137,11 @@ fn corrupted_frames_are_counted_and_the_run_completes() {
     // The run's own closing status request may have been corrupted: ask again, cleanly.
     let corrupted = link.transport_mut().corrupted - before;
     link.transport_mut().rate = 0.0;
-    let status = plantlab_shared::Status {
-        configured: true,
-        failsafe: false,
-        counters: link.counters,
-    };
-    link.send(&Frame::Status(status)).unwrap();
-    let fw = loop {
-        match link.recv(Instant::now()).unwrap() {
-            Some(Frame::Status(s)) => break s.counters,
-            Some(_) => continue,
-            None => panic!("no status"),
-        }
-    };
+    let fw = link
+        .request_status(Duration::ZERO)
+        .unwrap()
+        .expect("firmware status")
+        .counters;
     assert_eq!(stats.steps, 5000);
     assert!(corrupted > 50, "{corrupted}");
     // Every corrupted frame is one bad frame at the firmware (the Sensor frames among them are

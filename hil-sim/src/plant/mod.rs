@@ -5,7 +5,6 @@ pub mod piezo_stage;
 
 use crate::sensor::SensorModel;
 use serde::Deserialize;
-use std::path::Path;
 
 /// A simulated plant.
 pub trait Plant {
@@ -19,8 +18,6 @@ pub trait Plant {
     fn dac_lsb(&self) -> f64;
     /// The sensor of every output.
     fn sensor(&self) -> &SensorModel;
-    /// Back to the initial state.
-    fn reset(&mut self);
     /// Hold inputs `u` (SI) for `dt_s` seconds.
     fn advance(&mut self, u: &[f64], dt_s: f64);
     /// True outputs (SI) now.
@@ -53,14 +50,6 @@ impl InvalidPlant {
 /// Errors loading a plant description.
 #[derive(Debug, thiserror::Error)]
 pub enum PlantFileError {
-    /// The file could not be read.
-    #[error("cannot read plant file {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// Cause.
-        source: std::io::Error,
-    },
     /// The TOML does not parse or does not fit the plant's parameters.
     #[error("{path}:{line}:{column}: {message}")]
     Syntax {
@@ -86,7 +75,7 @@ pub enum PlantFileError {
     },
 }
 
-/// Plant names `--plant` accepts without a file, and the `kind` values of plant TOML files.
+/// Seed plant names, which are also the `kind` values of plant TOML files.
 pub const KNOWN_PLANTS: &[&str] = &["piezo_stage"];
 
 /// A plant description as TOML: `kind` plus the kind's parameters.
@@ -132,36 +121,10 @@ impl PlantSpec {
         Ok(spec)
     }
 
-    /// A file path, or a known plant name.
-    pub fn load(file_or_name: &str) -> Result<Self, PlantFileError> {
-        if KNOWN_PLANTS.contains(&file_or_name) && !Path::new(file_or_name).exists() {
-            return Self::by_name(file_or_name);
-        }
-        let text = std::fs::read_to_string(file_or_name).map_err(|source| PlantFileError::Io {
-            path: file_or_name.to_string(),
-            source,
-        })?;
-        Self::from_toml(&text, file_or_name)
-    }
-
-    /// The plant's name (its TOML `kind`).
-    pub fn kind(&self) -> &'static str {
-        match self {
-            PlantSpec::PiezoStage(_) => "piezo_stage",
-        }
-    }
-
     /// Check every parameter.
     pub fn validate(&self) -> Result<(), InvalidPlant> {
         match self {
             PlantSpec::PiezoStage(p) => p.validate(),
-        }
-    }
-
-    /// A simulator of this plant.
-    pub fn build(&self) -> Result<Box<dyn Plant + Send>, InvalidPlant> {
-        match self {
-            PlantSpec::PiezoStage(p) => Ok(Box::new(piezo_stage::PiezoStage::new(p.clone())?)),
         }
     }
 }

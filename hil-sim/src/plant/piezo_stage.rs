@@ -186,8 +186,12 @@ pub struct PiezoStage {
     axes: [Axis; 2],
     omega2: f64,
     two_zeta_omega: f64,
-    /// Creep element weights κ_k·g, in m/V.
-    creep_gain: Vec<f64>,
+    /// Weight of every creep element, `per_decade·g`, in m/V.
+    creep_gain: f64,
+    /// `exp(−dt/τ_k)` of each creep element for the period `creep_decay_dt`.
+    creep_decay: Vec<f64>,
+    /// Period the decays were computed for, in s (NaN: not yet).
+    creep_decay_dt: f64,
 }
 
 /// Largest voltage increment of one RK4 sub-step of the hysteresis, in V.
@@ -200,14 +204,11 @@ impl PiezoStage {
         let omega = 2.0 * core::f64::consts::PI * p.resonance_hz;
         // One element per decade: each settles over about one decade around its τ, so the sum
         // rises by per_decade of the static displacement per decade of time.
-        let creep_gain = p
-            .effects
-            .creep
-            .as_ref()
-            .map(|c| vec![c.per_decade * p.gain_m_per_v(); c.tau_s.len()])
-            .unwrap_or_default();
+        let (creep_gain, elements) = p.effects.creep.as_ref().map_or((0.0, 0), |c| {
+            (c.per_decade * p.gain_m_per_v(), c.tau_s.len())
+        });
         let axis = Axis {
-            creep: vec![0.0; creep_gain.len()],
+            creep: vec![0.0; elements],
             ..Axis::default()
         };
         Ok(Self {
@@ -215,18 +216,10 @@ impl PiezoStage {
             two_zeta_omega: 2.0 * p.damping_ratio * omega,
             axes: [axis.clone(), axis],
             creep_gain,
+            creep_decay: vec![0.0; elements],
+            creep_decay_dt: f64::NAN,
             p,
         })
-    }
-
-    /// The parameters.
-    pub fn params(&self) -> &PiezoStageParams {
-        &self.p
-    }
-
-    /// Hysteretic voltage of each axis, in V.
-    pub fn hysteresis_v(&self) -> [f64; 2] {
-        [self.axes[0].h, self.axes[1].h]
     }
 
     fn bouc_wen_rate(&self, h: f64, du_sign: f64) -> f64 {
@@ -276,16 +269,6 @@ impl Plant for PiezoStage {
         &self.p.sensor
     }
 
-    fn reset(&mut self) {
-        for a in &mut self.axes {
-            let n = a.creep.len();
-            *a = Axis {
-                creep: vec![0.0; n],
-                ..Axis::default()
-            };
-        }
-    }
-
     fn advance(&mut self, u: &[f64], dt_s: f64) {
         let g = self.p.gain_m_per_v();
         let (lo, hi) = self.input_limits();
@@ -317,9 +300,15 @@ impl Plant for PiezoStage {
             }
         }
         if let Some(creep) = &self.p.effects.creep {
+            if self.creep_decay_dt != dt_s {
+                for (decay, tau) in self.creep_decay.iter_mut().zip(&creep.tau_s) {
+                    *decay = (-dt_s / tau).exp();
+                }
+                self.creep_decay_dt = dt_s;
+            }
+            let k = self.creep_gain;
             for a in &mut self.axes {
-                for ((z, tau), k) in a.creep.iter_mut().zip(&creep.tau_s).zip(&self.creep_gain) {
-                    let decay = (-dt_s / tau).exp();
+                for (z, decay) in a.creep.iter_mut().zip(&self.creep_decay) {
                     *z = decay * *z + (1.0 - decay) * k * a.u;
                 }
             }

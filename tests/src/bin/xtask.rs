@@ -112,54 +112,55 @@ fn setup() -> Result<()> {
     Ok(())
 }
 
+/// Run `cargo ARGS…`.
+fn run_cargo(args: &[&str]) -> Result<()> {
+    let mut cmd = cargo();
+    cmd.args(args);
+    run(cmd)
+}
+
 fn test() -> Result<()> {
     setup()?;
-    let mut fmt = cargo();
-    fmt.args(["fmt", "--all", "--check"]);
-    run(fmt)?;
-    let mut clippy = cargo();
-    clippy.args([
-        "clippy",
-        "--workspace",
-        "--all-targets",
-        "--",
-        "-D",
-        "warnings",
-    ]);
-    run(clippy)?;
-    let mut clippy_mcu = cargo();
-    clippy_mcu.args([
-        "clippy",
-        "-p",
-        "plantlab-firmware",
-        "--target",
-        MCU_TARGET,
-        "--bins",
-    ]);
-    clippy_mcu.args(["--", "-D", "warnings"]);
-    run(clippy_mcu)?;
-    let mut build_mcu = cargo();
-    build_mcu.args([
-        "build",
-        "--release",
-        "-p",
-        "plantlab-firmware",
-        "--target",
-        MCU_TARGET,
-    ]);
-    build_mcu.arg("--bins");
-    run(build_mcu)?;
-    let mut schema = cargo();
-    schema.args([
-        "run",
-        "--quiet",
-        "-p",
-        "plantlab-firmware",
-        "--bin",
-        "plantlab-fw-qemu",
-    ]);
-    run(schema)?;
-    let mut tests = cargo();
-    tests.args(["test", "--workspace", "--", "--include-ignored"]);
-    run(tests)
+    let steps: [&[&str]; 6] = [
+        &["fmt", "--all", "--check"],
+        &[
+            "clippy",
+            "--workspace",
+            "--all-targets",
+            "--",
+            "-D",
+            "warnings",
+        ],
+        &[
+            "clippy",
+            "-p",
+            "plantlab-firmware",
+            "--target",
+            MCU_TARGET,
+            "--bins",
+            "--",
+            "-D",
+            "warnings",
+        ],
+        &[
+            "build",
+            "--release",
+            "-p",
+            "plantlab-firmware",
+            "--target",
+            MCU_TARGET,
+            "--bins",
+        ],
+        // The firmware's host build prints its settings schema.
+        &[
+            "run",
+            "--quiet",
+            "-p",
+            "plantlab-firmware",
+            "--bin",
+            "plantlab-fw-qemu",
+        ],
+        &["test", "--workspace", "--", "--include-ignored"],
+    ];
+    steps.iter().try_for_each(|args| run_cargo(args))
 }
