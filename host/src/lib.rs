@@ -3,7 +3,11 @@
 //! - [`demo`]: the main job, the seed-1 piezo-stage experiment closed loop.
 //! - [`mod@bench`]: the benchmarks behind `plantlab bench`.
 //! - [`plot`]: SVG figures.
+//! - [`table`]: numeric tables read from data files, with file:line:column errors.
+//! - [`identify`]: identification methods and their search spaces.
 
 pub mod bench;
 pub mod demo;
+pub mod identify;
 pub mod plot;
+pub mod table;
