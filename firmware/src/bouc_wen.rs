@@ -7,57 +7,105 @@
 //! sub-stepped so that no sub-step exceeds [`MAX_SUBSTEP_V`]: exact for `du = 0`, stable and
 //! within the bound `α/(β − |γ|)` for any jump). Requires β > |γ| (validated at configuration).
 //!
-//! Fixed point: `u` in Q15.16 volts; `h` in Q31.32 volts (an `i64`), so that the rounding of
-//! many small increments does not accumulate; `α, β, γ` and `sensor_lsb/g` as [`Scale`]s. The
-//! restoring term `β·h + γ·|h|` is formed from `h` rounded to Q15.16 and multiplied by `|du|`
-//! straight into Q31.32: its rounding error is proportional to `|du|` and the model's own
-//! contraction (rate β per volt) bounds the accumulated error (about 2⁻¹⁶/β ≈ 0.15 mV).
+//! Fixed point (all formats compile-time constants, so each product is one multiply and a
+//! constant shift on the Cortex-M4):
+//! - `u`, `du` in Q15.16 volts; an Euler sub-step's `du` is at most 0.5 V (17 bits).
+//! - `h` in Q8.23 volts ([`H_FRAC`]): range ±256 V, resolution 1.2·10⁻⁷ V. Configuration refuses
+//!   a parameter set whose bound `α/(β − |γ|)` reaches 255 V.
+//! - The restoring term is one product: `β·h + γ·sgn(du)·|h| = (β ± γ)·h`, with `+` when `du`
+//!   and `h` have the same sign; `β ± γ` in Q0.32 per volt (so `β + |γ| < 0.5 /V`).
+//! - `α` as a [`Gain`] from Q15.16 to Q8.23 (`α < 2`, resolution 10⁻⁹); `sensor_lsb/g` as a
+//!   [`Gain`] from 23-bit counts to Q15.16.
+//!
+//! The rounding of each sub-step is at most 1.5·2⁻²³ V and the model's own contraction (rate
+//! β per volt of travel) keeps it from accumulating over a cycle.
 
-use crate::fixed::{saturate_i32, Scale, ONE_VOLT, VOLT_FRAC};
+use crate::fixed::{saturate_bits, Gain, WideGain, ONE_VOLT, VOLT_FRAC};
+use crate::pi::ERROR_BITS;
 use plantlab_shared::params::BoucWenParams;
 
-/// Largest voltage increment of one Euler sub-step, in V (β·0.5 V ≈ 0.05 for the seed set).
+/// Largest voltage increment of one Euler sub-step, in V (β·0.5 V ≈ 0.005 for the seed set).
 pub const MAX_SUBSTEP_V: f32 = 0.5;
+
+/// Fractional bits of the hysteretic voltage `h` (Q8.23).
+pub const H_FRAC: u32 = 23;
 
 /// Sub-step size in Q15.16.
 const SUBSTEP_Q16: i32 = ONE_VOLT / 2;
 
-/// Most sub-steps in one call: a full-stroke jump of ±300 V; larger jumps take bigger sub-steps.
-const MAX_SUBSTEPS: i32 = 600;
+/// Most sub-steps in one call: a full-stroke jump of 300 V. Drives with a wider span are refused
+/// at configuration, so no sub-step exceeds 0.5 V (plus rounding: 17 bits).
+pub const MAX_SUBSTEPS: i32 = 600;
+
+/// Largest drive span `u_max − u_min` the inverse accepts, in V.
+pub const MAX_SPAN_V: f32 = MAX_SUBSTEPS as f32 * MAX_SUBSTEP_V;
+
+/// Why a parameter set does not fit the fixed-point formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoucWenRangeError {
+    /// `α ≥ 2`, or not finite.
+    Alpha,
+    /// `β + |γ| ≥ 0.5 /V`, `β ≤ |γ|`, or the bound `α/(β − |γ|)` reaches 255 V.
+    Beta,
+    /// `sensor_lsb/g` does not fit Q15.16 per count.
+    Gain,
+}
 
 /// Immutable coefficients of the inverse.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoucWenInverseConfig {
-    counts_to_q16: Scale,
-    /// α scaled so that a Q15.16 increment gives a Q31.32 one.
-    alpha_q32: Scale,
-    beta: Scale,
-    gamma: Scale,
-    /// |h| ≤ α/(β − |γ|): the model's own bound, enforced so that jumps beyond
-    /// `MAX_SUBSTEPS` sub-steps (> 300 V, outside any stage's stroke) stay bounded too.
-    h_limit: i64,
+    /// Sensor counts (saturated to [`ERROR_BITS`]) → Q15.16 volts: `sensor_lsb / g`, below 256
+    /// (3.9 mV per count).
+    counts_to_q16: Gain<23, ERROR_BITS>,
+    /// α, from a Q15.16 increment to a Q8.23 one.
+    alpha: Gain<23, 17>,
+    /// `β + γ` in Q0.32 per volt: restoring coefficient when `du` and `h` have the same sign.
+    c_same: i32,
+    /// `β − γ` in Q0.32 per volt: when they have opposite signs.
+    c_opposite: i32,
+    /// `|h|` bound in Q8.23: the model's own bound `α/(β − |γ|)`.
+    h_limit: i32,
 }
 
 impl BoucWenInverseConfig {
-    /// Coefficients from the model and the sensor scale: `gain_m_per_v` the stage's static gain,
-    /// `sensor_lsb_m` one sensor count. `None` when a coefficient is out of the fixed-point range.
-    pub fn new(params: &BoucWenParams, gain_m_per_v: f32, sensor_lsb_m: f32) -> Option<Self> {
-        let counts_to_volts = sensor_lsb_m as f64 / gain_m_per_v as f64;
-        Some(Self {
-            counts_to_q16: Scale::new(counts_to_volts * ONE_VOLT as f64)?,
-            alpha_q32: Scale::new(params.alpha as f64 * ONE_VOLT as f64)?,
-            beta: Scale::new(params.beta_per_v as f64)?,
-            gamma: Scale::new(params.gamma_per_v as f64)?,
-            h_limit: (crate::fixed::volts_to_q16(params.h_bound_v()) as i64) << VOLT_FRAC,
+    /// Coefficients for `params`, stage gain `g` (m/V) and sensor resolution (m per count), or
+    /// which parameter does not fit the fixed-point formats.
+    pub fn new(
+        params: &BoucWenParams,
+        gain_m_per_v: f32,
+        sensor_lsb_m: f32,
+    ) -> Result<Self, BoucWenRangeError> {
+        let per_volt_q32 = |c: f64| WideGain::<32, 32>::new(c).map(WideGain::mantissa);
+        let (beta, gamma) = (params.beta_per_v as f64, params.gamma_per_v as f64);
+        let bound_v = params.h_bound_v();
+        let fits_bound = beta > gamma.abs() && bound_v.is_finite() && bound_v < 255.0;
+        let (Some(c_same), Some(c_opposite), true) = (
+            per_volt_q32(beta + gamma),
+            per_volt_q32(beta - gamma),
+            fits_bound && beta + gamma.abs() < 0.5,
+        ) else {
+            return Err(BoucWenRangeError::Beta);
+        };
+        let alpha = Gain::new(params.alpha as f64 * (1 << (H_FRAC - VOLT_FRAC)) as f64)
+            .filter(|_| params.alpha < 2.0)
+            .ok_or(BoucWenRangeError::Alpha)?;
+        let counts_to_q16 = Gain::new(sensor_lsb_m as f64 / gain_m_per_v as f64 * ONE_VOLT as f64)
+            .ok_or(BoucWenRangeError::Gain)?;
+        Ok(Self {
+            counts_to_q16,
+            alpha,
+            c_same,
+            c_opposite,
+            h_limit: (bound_v as f64 * (1u32 << H_FRAC) as f64) as i32,
         })
     }
 }
 
-/// Hysteresis state of the inverse.
+/// The inverse's state: the modelled hysteretic voltage and the last applied drive.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BoucWenInverse {
-    /// Hysteretic voltage h, Q31.32.
-    h: i64,
+    /// Hysteretic voltage h, Q8.23.
+    h: i32,
     /// Last applied drive, Q15.16.
     u_prev: i32,
 }
@@ -72,7 +120,7 @@ impl BoucWenInverse {
     /// Advance the model with the drive `u` (Q15.16) that was applied this step.
     #[inline]
     pub fn observe(&mut self, cfg: &BoucWenInverseConfig, u: i32) {
-        let du = saturate_i32(u as i64 - self.u_prev as i64);
+        let du = u.saturating_sub(self.u_prev);
         self.u_prev = u;
         if du == 0 {
             return;
@@ -94,28 +142,29 @@ impl BoucWenInverse {
     /// Hysteretic voltage h, rounded to Q15.16.
     #[inline]
     pub fn h_q16(&self) -> i32 {
-        saturate_i32((self.h + (1 << (VOLT_FRAC - 1))) >> VOLT_FRAC)
+        (self.h + (1 << (H_FRAC - VOLT_FRAC - 1))) >> (H_FRAC - VOLT_FRAC)
     }
 }
 
-/// One explicit Euler step of `dh = α·du − |du|·(β·h + γ·sgn(du)·|h|)`.
+/// One explicit Euler step of `dh = α·du − |du|·(β ± γ)·h` for a sub-step `du` (Q15.16, at most
+/// 17 bits); `h` in Q8.23, kept within its bound.
 #[inline(always)]
-fn euler(cfg: &BoucWenInverseConfig, h: i64, du: i32) -> i64 {
-    let h = h.clamp(-cfg.h_limit, cfg.h_limit);
-    // |h| ≤ h_limit < 2^47 (Q31.32 of < 2^15 V): the rounded Q15.16 value fits i32.
-    let h16 = ((h + (1 << (VOLT_FRAC - 1))) >> VOLT_FRAC) as i32;
-    let gamma_term = cfg.gamma.mul(h16.saturating_abs());
-    let restoring = if du > 0 {
-        cfg.beta.mul(h16).saturating_add(gamma_term)
+fn euler(cfg: &BoucWenInverseConfig, h: i32, du: i32) -> i32 {
+    let du = saturate_bits::<17>(du);
+    let c = if (du ^ h) >= 0 {
+        cfg.c_same
     } else {
-        cfg.beta.mul(h16).saturating_sub(gamma_term)
+        cfg.c_opposite
     };
-    // Q15.16 × Q15.16 = Q31.32: no shift, no rounding.
-    let dh = cfg
-        .alpha_q32
-        .mul_wide(du)
-        .saturating_sub(du.unsigned_abs() as i64 * restoring as i64);
-    h.saturating_add(dh).clamp(-cfg.h_limit, cfg.h_limit)
+    // Q8.23 × Q0.32 → Q8.23: |restoring| < 2^30 for any h.
+    let restoring = ((h as i64 * c as i64 + (1 << 31)) >> 32) as i32;
+    // |du| < 2^16 and |restoring| < 2^30: the Q8.23 product stays below 2^30.
+    let loss = ((du.unsigned_abs() as i64 * restoring as i64 + (1 << 15)) >> 16) as i32;
+    // |α·du| < 2^24 (α < 2): the difference fits.
+    // max/min rather than clamp: no ordering check at run time (h_limit ≥ 0 by construction).
+    h.saturating_add(cfg.alpha.mul(du) - loss)
+        .max(-cfg.h_limit)
+        .min(cfg.h_limit)
 }
 
 #[cfg(test)]
@@ -214,8 +263,10 @@ mod tests {
             bw.observe(&cfg, u);
             assert!(bw.h_q16().abs() <= bound, "{}", bw.h_q16());
         }
-        // Saturates instead of wrapping.
-        assert!(bw.feedforward(&cfg, i32::MAX) >= i32::MAX - bound);
-        assert!(bw.feedforward(&cfg, i32::MIN) <= i32::MIN + bound);
+        // Saturates instead of wrapping: beyond 23 bits a desired position acts as the largest.
+        let largest = bw.feedforward(&cfg, (1 << 22) - 1);
+        assert!(largest > 0);
+        assert_eq!(bw.feedforward(&cfg, i32::MAX), largest);
+        assert!(bw.feedforward(&cfg, i32::MIN) < 0);
     }
 }

@@ -4,26 +4,56 @@
 //! a limit and `e` would push it further (conditional integration), and `I` is kept within
 //! `±(u_max − u_min)`. The integral is stored as volts (ki·e already applied), so a gain change
 //! does not jump the output.
+//!
+//! Fixed point: the error in sensor counts, saturated to [`ERROR_BITS`] for the proportional path
+//! and [`INTEGRATED_ERROR_BITS`] for the integral; `kp` a [`Gain`] to Q15.16 volts; the integral
+//! in Q9.22 volts ([`INTEGRAL_FRAC`]: ±512 V, resolution 2.4·10⁻⁷ V), so that increments of a
+//! few 10⁻⁶ V per step still accumulate. Output spans above [`MAX_SPAN_V`] are refused.
 
-use crate::fixed::{saturate_i32, Scale, VOLT_FRAC};
+use crate::fixed::{Gain, VOLT_FRAC};
 
-/// Immutable coefficients of a PI axis.
+/// Bits of the error the proportional path acts on: ±2²² counts (±4.2 mm at 1 nm per count),
+/// far beyond any stroke; a larger error acts as the largest one.
+pub const ERROR_BITS: u32 = 23;
+
+/// Bits of the error one integral increment acts on: ±2¹⁹ counts (±0.52 mm at 1 nm per count).
+pub const INTEGRATED_ERROR_BITS: u32 = 20;
+
+/// Fractional bits of the integral (Q9.22 volts in an `i32`).
+pub const INTEGRAL_FRAC: u32 = 22;
+
+/// Largest output span `u_max − u_min` the law accepts, in V (the integral's Q9.22 range).
+pub const MAX_SPAN_V: f32 = 511.0;
+
+/// Which PI setting does not fit the fixed-point formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PiRangeError {
+    /// `kp·sensor_lsb` reaches 3.9 mV per count.
+    Kp,
+    /// `ki·dt·sensor_lsb` reaches 4.9·10⁻⁴ V per count and step.
+    Ki,
+    /// The output span exceeds [`MAX_SPAN_V`] or the limits are not ordered.
+    Span,
+}
+
+/// Immutable PI coefficients, in sensor counts and Q15.16 volts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PiConfig {
-    /// Error counts → Q15.16 volts.
-    kp: Scale,
-    /// Error counts → Q31.32 volts per step (`ki·dt·lsb`).
-    ki_dt: Scale,
-    /// Output limits, Q15.16 volts.
+    /// Proportional gain: Q15.16 volts per count, 23 fractional bits (below 256, i.e. 3.9 mV per
+    /// count).
+    kp: Gain<23, ERROR_BITS>,
+    /// Integral increment per step: Q9.22 volts per count, 20 fractional bits (below 2048).
+    ki_dt: Gain<20, INTEGRATED_ERROR_BITS>,
+    /// Output limits, Q15.16.
     u_min: i32,
     u_max: i32,
-    /// Integrator bound, Q31.32 volts.
-    i_limit: i64,
+    /// |integral| bound: the output span, Q9.22.
+    i_limit: i32,
 }
 
 impl PiConfig {
-    /// From SI gains: `kp_v_per_m`, `ki_v_per_m_s`, the period `dt_s`, one sensor count
-    /// `sensor_lsb_m`, and the output limits (Q15.16). `None` when out of fixed-point range.
+    /// Coefficients from SI gains, the sample period and the sensor resolution, with output
+    /// limits in Q15.16; or which setting does not fit the fixed-point formats.
     pub fn new(
         kp_v_per_m: f32,
         ki_v_per_m_s: f32,
@@ -31,52 +61,61 @@ impl PiConfig {
         sensor_lsb_m: f32,
         u_min: i32,
         u_max: i32,
-    ) -> Option<Self> {
+    ) -> Result<Self, PiRangeError> {
         let lsb = sensor_lsb_m as f64;
-        let kp = Scale::new(kp_v_per_m as f64 * lsb * (1u64 << VOLT_FRAC) as f64)?;
-        let ki_dt = Scale::new(ki_v_per_m_s as f64 * dt_s as f64 * lsb * (1u64 << 32) as f64)?;
+        let kp = Gain::new(kp_v_per_m as f64 * lsb * (1u64 << VOLT_FRAC) as f64)
+            .ok_or(PiRangeError::Kp)?;
+        let ki_dt =
+            Gain::new(ki_v_per_m_s as f64 * dt_s as f64 * lsb * (1u64 << INTEGRAL_FRAC) as f64)
+                .ok_or(PiRangeError::Ki)?;
         let span = u_max as i64 - u_min as i64;
-        Some(Self {
+        let max_span = (MAX_SPAN_V as i64) << VOLT_FRAC;
+        if span <= 0 || span > max_span {
+            return Err(PiRangeError::Span);
+        }
+        Ok(Self {
             kp,
             ki_dt,
             u_min,
             u_max,
-            i_limit: span << (32 - VOLT_FRAC),
+            // span ≤ 511 V: fits Q9.22.
+            i_limit: (span << (INTEGRAL_FRAC - VOLT_FRAC)) as i32,
         })
     }
 }
 
-/// Integrator state of a PI axis.
+/// PI state: the integral, in Q9.22 volts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Pi {
-    /// Integral, Q31.32 volts.
-    integral: i64,
+    integral: i32,
 }
 
-/// Output of one PI step.
+/// One PI step's output.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PiOutput {
     /// Drive, Q15.16 volts, within the limits.
     pub u: i32,
-    /// The unclamped drive was outside the limits.
+    /// The limits cut the output this step.
     pub saturated: bool,
 }
 
 impl Pi {
-    /// One step with error `e` (sensor counts) and feedforward `u_ff` (Q15.16 volts).
+    /// One step with error `e` (counts) and feedforward `u_ff` (Q15.16).
     #[inline]
     pub fn step(&mut self, cfg: &PiConfig, e: i32, u_ff: i32) -> PiOutput {
-        let i_q16 = saturate_i32(self.integral >> (32 - VOLT_FRAC));
+        let i_q16 = self.integral >> (INTEGRAL_FRAC - VOLT_FRAC);
         let unclamped = u_ff.saturating_add(cfg.kp.mul(e)).saturating_add(i_q16);
-        let u = unclamped.clamp(cfg.u_min, cfg.u_max);
-        let increment = cfg.ki_dt.mul_wide(e);
+        // max/min rather than clamp: u_min < u_max by construction, no check at run time.
+        let u = unclamped.max(cfg.u_min).min(cfg.u_max);
+        let increment = cfg.ki_dt.mul(e);
         let winding_up =
             (unclamped >= cfg.u_max && increment > 0) || (unclamped <= cfg.u_min && increment < 0);
         if !winding_up {
             self.integral = self
                 .integral
                 .saturating_add(increment)
-                .clamp(-cfg.i_limit, cfg.i_limit);
+                .max(-cfg.i_limit)
+                .min(cfg.i_limit);
         }
         PiOutput {
             u,
@@ -84,9 +123,9 @@ impl Pi {
         }
     }
 
-    /// Integral term, Q31.32 volts.
-    pub fn integral(&self) -> i64 {
-        self.integral
+    /// The integral, in V.
+    pub fn integral_v(&self) -> f64 {
+        self.integral as f64 / (1u32 << INTEGRAL_FRAC) as f64
     }
 }
 
@@ -108,8 +147,8 @@ mod tests {
             pi.step(&c, 1000, 0);
         }
         // 100 steps of ki·dt·e = 1.65e8·1e-4·1e-6 m = 1.65e-2 V each.
-        let volts = pi.integral() as f64 / 2f64.powi(32);
-        assert!((volts - 1.65).abs() < 1e-6, "{volts}");
+        let volts = pi.integral_v();
+        assert!((volts - 1.65).abs() < 1e-5, "{volts}");
     }
 
     #[test]
@@ -120,8 +159,7 @@ mod tests {
             let out = pi.step(&c, 10_000_000, 0);
             assert!(out.u <= volts_to_q16(150.0));
         }
-        let held = pi.integral();
-        assert!(held <= (volts_to_q16(150.0) as i64) << 16);
+        assert!(pi.integral_v() <= 150.0);
         // The error reverses: the output leaves the limit at once, without unwinding a surplus.
         let out = pi.step(&c, -10, 0);
         assert!(out.u < volts_to_q16(150.0));

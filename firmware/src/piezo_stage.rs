@@ -1,43 +1,47 @@
 //! XY piezo stage law (seed 1): per axis, Bouc–Wen inverse feedforward plus PI with
 //! anti-windup, all in fixed point; outputs in DAC counts.
 
-use crate::bouc_wen::{BoucWenInverse, BoucWenInverseConfig};
+use crate::bouc_wen::{BoucWenInverse, BoucWenInverseConfig, BoucWenRangeError, MAX_SPAN_V};
 use crate::controller::{Controller, StepFlags};
-use crate::fixed::{volts_to_q16, Scale, ONE_VOLT};
-use crate::pi::{Pi, PiConfig};
-use plantlab_shared::params::PiezoStageParams;
+use crate::fixed::{volts_to_q16, Gain, ONE_VOLT};
+use crate::pi::{Pi, PiConfig, PiRangeError};
+use plantlab_shared::params::{axis_field, PiezoStageParams};
 use plantlab_shared::{Channels, ErrorCode, ErrorReport};
 
-/// Axes of the stage.
+/// Number of axes of the stage.
 pub const AXES: usize = 2;
 
-/// Immutable coefficients of one axis.
+/// Bits of a Q15.16 drive: limits within ±1024 V.
+const DRIVE_BITS: u32 = 27;
+
+/// Largest |drive limit| the law accepts, in V.
+pub const MAX_DRIVE_V: f32 = 1023.0;
+
+/// Immutable per-axis configuration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct AxisConfig {
     pi: PiConfig,
     bouc_wen: BoucWenInverseConfig,
-    /// Safe drive, DAC counts.
+    /// Safe output, DAC counts.
     dac_safe: i32,
-    /// Drive limits, DAC counts.
-    dac_min: i32,
-    dac_max: i32,
 }
 
-/// State of one axis.
+/// Per-axis state.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 struct AxisState {
     pi: Pi,
     bouc_wen: BoucWenInverse,
 }
 
-/// The configured two-axis law with its state.
+/// The seed-1 XY stage law.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PiezoStage {
     axes: [AxisConfig; AXES],
     state: [AxisState; AXES],
     feedforward: bool,
-    /// Q15.16 volts → DAC counts.
-    q16_to_dac: Scale,
+    /// Q15.16 volts (|u| < 1024 V: 27 bits) → DAC counts, below 2 per Q15.16 step; monotone, so
+    /// a drive within the limits maps within the DAC limits.
+    q16_to_dac: Gain<30, DRIVE_BITS>,
 }
 
 fn bad(field: &'static str, value: f32) -> ErrorReport {
@@ -45,13 +49,21 @@ fn bad(field: &'static str, value: f32) -> ErrorReport {
 }
 
 impl PiezoStage {
-    /// Build the law from SI parameters; the first invalid field is reported.
+    /// Build the law, or report the first parameter that is invalid or does not fit the
+    /// fixed-point formats (see [`crate::bouc_wen`], [`crate::pi`]).
     pub fn new(p: &PiezoStageParams) -> Result<Self, ErrorReport> {
         p.validate().map_err(|e| bad(e.field, e.value))?;
-        let q16_to_dac = Scale::new(1.0 / (p.dac_lsb_v as f64 * ONE_VOLT as f64))
+        let q16_to_dac = Gain::new(1.0 / (p.dac_lsb_v as f64 * ONE_VOLT as f64))
             .ok_or(bad("dac_lsb_v", p.dac_lsb_v))?;
         let mut axes = [None; AXES];
-        for (slot, a) in axes.iter_mut().zip(p.axes.iter()) {
+        for (i, (slot, a)) in axes.iter_mut().zip(p.axes.iter()).enumerate() {
+            let field = |name| axis_field(i, name);
+            if a.u_min_v.abs() > MAX_DRIVE_V {
+                return Err(bad(field("u_min_v"), a.u_min_v));
+            }
+            if a.u_max_v.abs() > MAX_DRIVE_V {
+                return Err(bad(field("u_max_v"), a.u_max_v));
+            }
             let (u_min, u_max) = (volts_to_q16(a.u_min_v), volts_to_q16(a.u_max_v));
             let pi = PiConfig::new(
                 a.kp_v_per_m,
@@ -61,15 +73,26 @@ impl PiezoStage {
                 u_min,
                 u_max,
             )
-            .ok_or(bad("kp_v_per_m", a.kp_v_per_m))?;
-            let bouc_wen = BoucWenInverseConfig::new(&a.bouc_wen, a.gain_m_per_v, p.sensor_lsb_m)
-                .ok_or(bad("gain_m_per_v", a.gain_m_per_v))?;
+            .map_err(|e| match e {
+                PiRangeError::Kp => bad(field("kp_v_per_m"), a.kp_v_per_m),
+                PiRangeError::Ki => bad(field("ki_v_per_m_s"), a.ki_v_per_m_s),
+                PiRangeError::Span => bad(field("u_max_v"), a.u_max_v),
+            })?;
+            if p.feedforward && a.u_max_v - a.u_min_v > MAX_SPAN_V {
+                return Err(bad(field("u_max_v"), a.u_max_v));
+            }
+            let bw = &a.bouc_wen;
+            let bouc_wen = BoucWenInverseConfig::new(bw, a.gain_m_per_v, p.sensor_lsb_m).map_err(
+                |e| match e {
+                    BoucWenRangeError::Alpha => bad(field("bouc_wen.alpha"), bw.alpha),
+                    BoucWenRangeError::Beta => bad(field("bouc_wen.beta_per_v"), bw.beta_per_v),
+                    BoucWenRangeError::Gain => bad(field("gain_m_per_v"), a.gain_m_per_v),
+                },
+            )?;
             *slot = Some(AxisConfig {
                 pi,
                 bouc_wen,
                 dac_safe: q16_to_dac.mul(volts_to_q16(a.u_safe_v)),
-                dac_min: q16_to_dac.mul(u_min),
-                dac_max: q16_to_dac.mul(u_max),
             });
         }
         let [Some(x), Some(y)] = axes else {
@@ -84,33 +107,50 @@ impl PiezoStage {
     }
 }
 
+/// One axis: feedforward, PI, model update; the DAC counts and whether the limits cut.
+#[inline(always)]
+fn axis_step(
+    cfg: &AxisConfig,
+    st: &mut AxisState,
+    feedforward: bool,
+    q16_to_dac: Gain<30, DRIVE_BITS>,
+    y: i32,
+    r: i32,
+) -> (i32, bool) {
+    let u_ff = if feedforward {
+        st.bouc_wen.feedforward(&cfg.bouc_wen, r)
+    } else {
+        0
+    };
+    let out = st.pi.step(&cfg.pi, r.saturating_sub(y), u_ff);
+    if feedforward {
+        st.bouc_wen.observe(&cfg.bouc_wen, out.u);
+    }
+    (q16_to_dac.mul(out.u), out.saturated)
+}
+
 impl Controller for PiezoStage {
     fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
-        if y.len() < AXES || r.len() < AXES {
+        let (Some(y), Some(r)) = (y.get(..AXES), r.get(..AXES)) else {
             self.safe_output(u);
             return StepFlags {
                 saturated: false,
                 bad_input: true,
             };
-        }
+        };
         u.clear();
-        let mut flags = StepFlags::default();
-        for (((cfg, st), &y), &r) in self.axes.iter().zip(self.state.iter_mut()).zip(y).zip(r) {
-            let u_ff = if self.feedforward {
-                st.bouc_wen.feedforward(&cfg.bouc_wen, r)
-            } else {
-                0
-            };
-            let out = st.pi.step(&cfg.pi, r.saturating_sub(y), u_ff);
-            if self.feedforward {
-                st.bouc_wen.observe(&cfg.bouc_wen, out.u);
-            }
-            flags.saturated |= out.saturated;
-            let dac = self.q16_to_dac.mul(out.u).clamp(cfg.dac_min, cfg.dac_max);
+        let mut saturated = false;
+        let axes = self.axes.iter().zip(self.state.iter_mut());
+        for ((cfg, st), (&y, &r)) in axes.zip(y.iter().zip(r)) {
+            let (dac, sat) = axis_step(cfg, st, self.feedforward, self.q16_to_dac, y, r);
+            saturated |= sat;
             // Capacity is MAX_CHANNELS ≥ AXES, so the push cannot fail.
             let _ = u.push(dac);
         }
-        flags
+        StepFlags {
+            saturated,
+            bad_input: false,
+        }
     }
 
     fn safe_output(&self, u: &mut Channels) {

@@ -232,6 +232,12 @@ fn qemu_figures(
             "instructions (median, Cortex-M4, QEMU icount)",
         ),
         Figure::new(
+            "firmware_step_instructions_per_axis",
+            (instructions(run.median_cost()) / PiezoStageParams::seed1(true).axes.len() as f64)
+                .round(),
+            "instructions (median 2-axis step / 2, call overhead included)",
+        ),
+        Figure::new(
             "firmware_step_instructions_max",
             instructions(run.max_cost()).round(),
             "instructions",

@@ -191,8 +191,9 @@ impl PiezoStageParams {
     }
 }
 
-/// The static path of an axis field, for error reports.
-fn axis_field(axis: usize, field: &'static str) -> &'static str {
+/// The static path of an axis field, for error reports: `axes[0].kp_v_per_m`. Fields not listed
+/// come back unchanged.
+pub fn axis_field(axis: usize, field: &'static str) -> &'static str {
     macro_rules! paths {
         ($($f:literal),*) => {
             match (axis, field) {
