@@ -108,10 +108,9 @@ impl<K: CycleCounter> App<K> {
         now_ms: u32,
         out: &mut W,
     ) -> Result<(), W::Error> {
-        for &b in bytes {
-            if let Some(result) = self.decoder.push(b) {
-                self.on_frame(result, now_ms, out)?;
-            }
+        let mut rest = bytes;
+        while let Some(result) = self.decoder.take(&mut rest) {
+            self.on_frame(result, now_ms, out)?;
         }
         Ok(())
     }

@@ -67,17 +67,20 @@ impl<T: Transport> Link<T> {
     /// The next good frame received before `deadline`; bad frames are counted and skipped.
     pub fn recv(&mut self, deadline: Instant) -> Result<Option<Frame>, LinkError> {
         loop {
-            while self.rx_pos < self.rx_len {
-                let b = self.rx[self.rx_pos];
-                self.rx_pos += 1;
-                match self.decoder.push(b) {
-                    Some(Ok(frame)) => {
-                        self.counters.frames_ok += 1;
-                        return Ok(Some(frame));
-                    }
-                    Some(Err(e)) => e.count(&mut self.counters),
-                    None => {}
+            let pending = &self.rx[self.rx_pos..self.rx_len];
+            let mut rest = pending;
+            let result = self.decoder.take(&mut rest);
+            self.rx_pos = self.rx_len - rest.len();
+            match result {
+                Some(Ok(frame)) => {
+                    self.counters.frames_ok += 1;
+                    return Ok(Some(frame));
                 }
+                Some(Err(e)) => {
+                    e.count(&mut self.counters);
+                    continue;
+                }
+                None => {}
             }
             let n = self.transport.recv(&mut self.rx, deadline)?;
             self.bytes.1 += n as u64;

@@ -88,16 +88,53 @@ impl FrameDecoder {
 
     /// Take one byte; returns a result when the byte ends a non-empty frame.
     pub fn push(&mut self, byte: u8) -> Option<Result<Frame, DecodeError>> {
-        if byte != 0 {
-            match self.buf.get_mut(self.len) {
-                Some(slot) if !self.overflowed => {
-                    *slot = byte;
-                    self.len += 1;
-                }
-                _ => self.overflowed = true,
+        self.take(&mut &[byte][..])
+    }
+
+    /// Take bytes from the front of `input` up to the end of the next non-empty frame, and return
+    /// that frame's result; `input` is left at the bytes after it. Returns `None` once `input` is
+    /// used up without ending a frame (the partial frame is kept for the next call). Runs
+    /// between delimiters are copied in bulk.
+    pub fn take(&mut self, input: &mut &[u8]) -> Option<Result<Frame, DecodeError>> {
+        loop {
+            let bytes: &[u8] = input;
+            let Some(end) = bytes.iter().position(|&b| b == 0) else {
+                self.extend(bytes);
+                *input = &[];
+                return None;
+            };
+            let (run, rest) = bytes.split_at(end);
+            self.extend(run);
+            *input = rest.get(1..).unwrap_or(&[]);
+            if let Some(result) = self.end_frame() {
+                return Some(result);
             }
-            return None;
         }
+    }
+
+    /// Take a slice of bytes, calling `on_frame` with every result in order.
+    pub fn feed(&mut self, mut bytes: &[u8], mut on_frame: impl FnMut(Result<Frame, DecodeError>)) {
+        while let Some(result) = self.take(&mut bytes) {
+            on_frame(result);
+        }
+    }
+
+    /// Append a run of non-delimiter bytes; what does not fit marks the frame overlong.
+    fn extend(&mut self, run: &[u8]) {
+        if run.is_empty() || self.overflowed {
+            return;
+        }
+        let room = self.buf.get_mut(self.len..).unwrap_or_default();
+        let n = run.len().min(room.len());
+        if let (Some(dst), Some(src)) = (room.get_mut(..n), run.get(..n)) {
+            dst.copy_from_slice(src);
+        }
+        self.len += n;
+        self.overflowed = n < run.len();
+    }
+
+    /// A delimiter arrived: the result of the frame it ends, `None` for an empty one.
+    fn end_frame(&mut self) -> Option<Result<Frame, DecodeError>> {
         let overflowed = core::mem::replace(&mut self.overflowed, false);
         let len = core::mem::replace(&mut self.len, 0);
         if overflowed {
@@ -109,20 +146,11 @@ impl FrameDecoder {
         let stuffed = self.buf.get_mut(..len)?;
         Some(decode_stuffed(stuffed))
     }
-
-    /// Take a slice of bytes, calling `on_frame` with every result in order.
-    pub fn feed(&mut self, bytes: &[u8], mut on_frame: impl FnMut(Result<Frame, DecodeError>)) {
-        for &b in bytes {
-            if let Some(result) = self.push(b) {
-                on_frame(result);
-            }
-        }
-    }
 }
 
 /// Decode one COBS-stuffed frame (without its delimiter) in place.
 fn decode_stuffed(stuffed: &mut [u8]) -> Result<Frame, DecodeError> {
-    let n = cobs::decode_in_place(stuffed).map_err(|_| DecodeError::Cobs)?;
+    let n = corncobs::decode_in_place(stuffed).map_err(|_| DecodeError::Cobs)?;
     let payload = stuffed.get(..n).ok_or(DecodeError::Cobs)?;
     if payload.len() < 3 {
         return Err(DecodeError::TooShort);

@@ -366,12 +366,12 @@ impl Frame {
         let payload = raw
             .get(..payload_len + 2)
             .ok_or(EncodeError::PayloadTooLong)?;
-        if out.len() < cobs::max_encoding_length(payload.len()) + 1 {
+        // encode_buf needs the worst-case room, checked here so that it cannot panic.
+        if out.len() < corncobs::max_encoded_len(payload.len()) {
             return Err(EncodeError::BufferTooSmall);
         }
-        let stuffed = cobs::try_encode(payload, out).map_err(|_| EncodeError::BufferTooSmall)?;
-        *out.get_mut(stuffed).ok_or(EncodeError::BufferTooSmall)? = 0;
-        Ok(stuffed + 1)
+        // The count includes the terminating 0x00.
+        Ok(corncobs::encode_buf(payload, out))
     }
 }
 
@@ -381,7 +381,7 @@ mod tests {
 
     #[test]
     fn max_frame_len_covers_cobs_overhead() {
-        assert!(MAX_FRAME_LEN > cobs::max_encoding_length(MAX_PAYLOAD_LEN));
+        assert!(MAX_FRAME_LEN >= corncobs::max_encoded_len(MAX_PAYLOAD_LEN));
     }
 
     #[test]

@@ -245,10 +245,9 @@ fn stuff(content: &[u8]) -> Vec<u8> {
     let crc = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740).checksum(content);
     let mut payload = content.to_vec();
     payload.extend_from_slice(&crc.to_le_bytes());
-    let mut out = vec![0u8; cobs::max_encoding_length(payload.len()) + 1];
-    let n = cobs::encode(&payload, &mut out);
+    let mut out = vec![0u8; corncobs::max_encoded_len(payload.len())];
+    let n = corncobs::encode_buf(&payload, &mut out);
     out.truncate(n);
-    out.push(0);
     out
 }
 
@@ -325,5 +324,35 @@ proptest! {
         if !cobs_code_positions(&encode(&victim)).contains(&i) {
             prop_assert!(middle.iter().all(|r| r.is_err()), "{:?}", middle);
         }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 10_000, ..ProptestConfig::default() })]
+
+    /// Bytes fed in arbitrary chunks decode exactly as fed one byte at a time (the bulk path
+    /// copies runs between delimiters; overlong runs and empty frames behave the same).
+    #[test]
+    fn chunked_feeding_matches_bytewise(
+        frames in prop::collection::vec(arb_lockstep_frame(), 0..6),
+        noise in prop::collection::vec(any::<u8>(), 0..300),
+        cuts in prop::collection::vec(0usize..400, 0..8),
+    ) {
+        let mut bytes: Vec<u8> = frames.iter().flat_map(encode).collect();
+        bytes.extend_from_slice(&noise);
+        bytes.extend(frames.iter().flat_map(encode));
+        let mut bytewise = FrameDecoder::new();
+        let expected: Vec<_> = bytes.iter().filter_map(|&b| bytewise.push(b)).collect();
+        let mut cuts: Vec<usize> = cuts.into_iter().map(|c| c.min(bytes.len())).collect();
+        cuts.sort_unstable();
+        let mut chunked = FrameDecoder::new();
+        let mut got = Vec::new();
+        let mut start = 0;
+        for end in cuts.into_iter().chain([bytes.len()]) {
+            chunked.feed(&bytes[start..end], |r| got.push(r));
+            start = end;
+        }
+        prop_assert_eq!(got, expected);
+        prop_assert_eq!(chunked.pending(), bytewise.pending());
     }
 }
