@@ -10,8 +10,9 @@
 //! `g = A·d` is the stage's static gain (stack `d` times the flexure amplification `A`), `c` the
 //! crosstalk into the other axis, `ω = 2π·resonance_hz`, `ζ` the damping ratio. The Bouc–Wen
 //! state moves with the voltage jump at each sample (rate-independent), integrated in the voltage
-//! domain by RK4 in sub-steps of at most 0.1 V; the mechanics by RK4 with `substeps` fixed steps
-//! per control period; creep by its exact first-order step.
+//! domain by RK4 in sub-steps of at most 0.1 V; the mechanics (linear, with `q_i` held over the
+//! period) by their exact zero-order-hold transition `exp(A·dt)`, computed once per period
+//! length; creep by its exact first-order step.
 
 use super::{InvalidPlant, Plant};
 use crate::sensor::SensorModel;
@@ -71,8 +72,6 @@ pub struct PiezoStageParams {
     pub dac_lsb_v: f64,
     /// Position sensor of each axis.
     pub sensor: SensorModel,
-    /// RK4 steps of the mechanics per control period.
-    pub substeps: u32,
     /// Switchable truth effects.
     #[serde(default)]
     pub effects: PiezoStageEffects,
@@ -82,7 +81,7 @@ impl PiezoStageParams {
     /// The seed-1 stage: 800 Hz, ζ = 0.05, d = 1.62e-7 m/V, A = 5.6, 1 % crosstalk, the seed's
     /// Bouc–Wen set, a semi-bipolar −30…150 V amplifier with a 16-bit DAC (see
     /// `plantlab_shared::params::PiezoStageParams::seed1` for why −30 V), a 1 nm sensor with 1 nm RMS noise,
-    /// 4 RK4 sub-steps (40 kHz at a 10 kHz control rate), no effects.
+    /// no effects.
     pub fn seed1() -> Self {
         Self {
             resonance_hz: 800.0,
@@ -98,7 +97,6 @@ impl PiezoStageParams {
                 lsb_m: 1e-9,
                 noise_rms_m: 1e-9,
             },
-            substeps: 4,
             effects: PiezoStageEffects::default(),
         }
     }
@@ -148,10 +146,6 @@ impl PiezoStageParams {
             let v = self.sensor.noise_rms_m;
             return Err(InvalidPlant::new("sensor.noise_rms_m", v, "must be ≥ 0"));
         }
-        if self.substeps == 0 || self.substeps > 10_000 {
-            let v = self.substeps as f64;
-            return Err(InvalidPlant::new("substeps", v, "must be 1..=10000"));
-        }
         if let Some(c) = &self.effects.creep {
             if !(c.per_decade.is_finite() && c.per_decade >= 0.0) {
                 let v = c.per_decade;
@@ -186,6 +180,11 @@ pub struct PiezoStage {
     axes: [Axis; 2],
     omega2: f64,
     two_zeta_omega: f64,
+    /// Zero-order-hold transition of `(x, v)` over `transition_dt`: `exp(A·dt)` with
+    /// `A = [[0, 1], [−ω², −2ζω]]`; the held target `q` enters as `(I − Φ)·(q, 0)`.
+    transition: [[f64; 2]; 2],
+    /// Period the transition was computed for, in s (NaN: not yet).
+    transition_dt: f64,
     /// Weight of every creep element, `per_decade·g`, in m/V.
     creep_gain: f64,
     /// `exp(−dt/τ_k)` of each creep element for the period `creep_decay_dt`.
@@ -214,6 +213,8 @@ impl PiezoStage {
         Ok(Self {
             omega2: omega * omega,
             two_zeta_omega: 2.0 * p.damping_ratio * omega,
+            transition: [[1.0, 0.0], [0.0, 1.0]],
+            transition_dt: f64::NAN,
             axes: [axis.clone(), axis],
             creep_gain,
             creep_decay: vec![0.0; elements],
@@ -282,22 +283,22 @@ impl Plant for PiezoStage {
             g * (self.axes[0].u - self.axes[0].h),
             g * (self.axes[1].u - self.axes[1].h),
         ];
+        if self.transition_dt != dt_s {
+            let a = nalgebra::Matrix2::new(0.0, 1.0, -self.omega2, -self.two_zeta_omega);
+            let phi = (a * dt_s).exp();
+            self.transition = [[phi[(0, 0)], phi[(0, 1)]], [phi[(1, 0)], phi[(1, 1)]]];
+            self.transition_dt = dt_s;
+        }
+        let [[p11, p12], [p21, p22]] = self.transition;
         let c = self.p.crosstalk;
-        let h = dt_s / self.p.substeps as f64;
-        let (w2, tzw) = (self.omega2, self.two_zeta_omega);
         for i in 0..2 {
             let creep: f64 = self.axes[i].creep.iter().sum();
             let q = stack[i] + c * stack[1 - i] + creep;
             let a = &mut self.axes[i];
-            let f = |x: f64, v: f64| (v, w2 * (q - x) - tzw * v);
-            for _ in 0..self.p.substeps {
-                let (k1x, k1v) = f(a.x, a.v);
-                let (k2x, k2v) = f(a.x + 0.5 * h * k1x, a.v + 0.5 * h * k1v);
-                let (k3x, k3v) = f(a.x + 0.5 * h * k2x, a.v + 0.5 * h * k2v);
-                let (k4x, k4v) = f(a.x + h * k3x, a.v + h * k3v);
-                a.x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
-                a.v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
-            }
+            // (x, v) ← Φ·(x, v) + (I − Φ)·(q, 0): exact for q held over the period.
+            let (x, v) = (a.x, a.v);
+            a.x = p11 * x + p12 * v + (1.0 - p11) * q;
+            a.v = p21 * x + p22 * v - p21 * q;
         }
         if let Some(creep) = &self.p.effects.creep {
             if self.creep_decay_dt != dt_s {
@@ -372,6 +373,34 @@ mod tests {
         let period = (crossings[3] - crossings[1]) / 2.0;
         let f_d = 800.0 * (1.0f64 - 0.05 * 0.05).sqrt();
         assert!((1.0 / period - f_d).abs() < 5.0, "f = {}", 1.0 / period);
+    }
+
+    #[test]
+    fn mechanics_follow_the_analytic_step_response() {
+        // A held target q from rest: x(t) = q·(1 − e^{−ζωt}·(cos ω_d t + ζ/√(1−ζ²)·sin ω_d t)).
+        let p = PiezoStageParams::seed1();
+        let (omega, zeta) = (
+            2.0 * core::f64::consts::PI * p.resonance_hz,
+            p.damping_ratio,
+        );
+        let omega_d = omega * (1.0 - zeta * zeta).sqrt();
+        let mut stage = PiezoStage::new(p).unwrap();
+        // Below the hysteresis: a small, steady drive, so q is constant after the first period.
+        stage.advance(&[1.0, 0.0], 1e-4);
+        let q = stage.axes[0].u * stage.p.gain_m_per_v() - stage.axes[0].h * stage.p.gain_m_per_v();
+        let mut worst: f64 = 0.0;
+        for k in 1..=200 {
+            let t = k as f64 * 1e-4;
+            let env = (-zeta * omega * t).exp();
+            let exact = q
+                * (1.0
+                    - env
+                        * ((omega_d * t).cos()
+                            + zeta / (1.0 - zeta * zeta).sqrt() * (omega_d * t).sin()));
+            worst = worst.max((stage.axes[0].x - exact).abs());
+            stage.advance(&[1.0, 0.0], 1e-4);
+        }
+        assert!(worst < 1e-9 * q.abs(), "worst {worst:e} of q = {q:e}");
     }
 
     #[test]
