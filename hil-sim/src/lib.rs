@@ -1,7 +1,8 @@
 //! plantlab-hil: the plant simulator side of hardware-in-the-loop testing.
 //!
-//! - [`plant`]: plant models (the seed-1 XY piezo stage so far) with switchable truth effects,
+//! - [`plant`]: the seed plants (piezo stage, piezo actuator, two-link arm) with switchable truth effects,
 //!   described in TOML.
+//! - [`effects`]: the library of real-world effects (delay, backlash, friction, creep …).
 //! - [`sensor`]: seeded sensor noise and quantisation.
 //! - [`transport`]: byte transports to the firmware — in-process, TCP (QEMU), serial.
 //! - [`link`]: frames over a transport, handshake and configuration.
@@ -10,6 +11,7 @@
 //! - [`qemu`]: building the MCU image and running it under QEMU.
 //! - [`session`]: choosing, opening and running a firmware.
 
+pub mod effects;
 pub mod link;
 pub mod plant;
 pub mod qemu;

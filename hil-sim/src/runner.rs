@@ -123,9 +123,9 @@ pub fn run_lockstep<T: Transport>(
         plant.inputs().min(MAX_CHANNELS),
         plant.outputs().min(MAX_CHANNELS),
     );
-    let model = *plant.sensor();
+    let lsb: Vec<f64> = (0..ny).map(|i| plant.sensor(i).lsb).collect();
     let mut sensors: Vec<NoisySensor> = (0..ny)
-        .map(|i| NoisySensor::new(model, stream_seed(opts.seed, i as u64)))
+        .map(|i| NoisySensor::new(plant.sensor(i), stream_seed(opts.seed, i as u64)))
         .collect();
     let dac_lsb = plant.dac_lsb();
     let (u_lo, u_hi) = plant.input_limits();
@@ -148,9 +148,9 @@ pub fn run_lockstep<T: Transport>(
         let mut y_meas = [0.0; MAX_CHANNELS];
         for i in 0..ny {
             let c = sensors[i].sample(y_true[i]);
-            y_meas[i] = c as f64 * model.lsb_m;
+            y_meas[i] = c as f64 * lsb[i];
             let _ = y.push(c);
-            let _ = r.push(to_counts(r_si[i], model.lsb_m));
+            let _ = r.push(to_counts(r_si[i], lsb[i]));
         }
         link.send(&Frame::Sensor(Sensor {
             seq,

@@ -9,10 +9,12 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorModel {
-    /// One count, in the output's SI unit (m for a displacement).
-    pub lsb_m: f64,
+    /// One count, in the output's SI unit (m for a displacement, rad for an angle).
+    #[serde(alias = "lsb_m")]
+    pub lsb: f64,
     /// RMS of the white measurement noise, in the same unit.
-    pub noise_rms_m: f64,
+    #[serde(alias = "noise_rms_m")]
+    pub noise_rms: f64,
 }
 
 /// A sensor with its own noise stream: the same seed gives the same samples.
@@ -26,8 +28,8 @@ pub struct NoisySensor {
 impl NoisySensor {
     /// A sensor of `model` whose noise is drawn from the stream `seed`.
     pub fn new(model: SensorModel, seed: u64) -> Self {
-        let noise = (model.noise_rms_m > 0.0)
-            .then(|| Normal::new(0.0, model.noise_rms_m).ok())
+        let noise = (model.noise_rms > 0.0)
+            .then(|| Normal::new(0.0, model.noise_rms).ok())
             .flatten();
         Self {
             model,
@@ -42,7 +44,7 @@ impl NoisySensor {
             Some(n) => y + n.sample(&mut self.rng),
             None => y,
         };
-        to_counts(noisy, self.model.lsb_m)
+        to_counts(noisy, self.model.lsb)
     }
 }
 
@@ -63,8 +65,8 @@ mod tests {
     #[test]
     fn same_seed_same_samples_and_noise_has_its_rms() {
         let m = SensorModel {
-            lsb_m: 1e-9,
-            noise_rms_m: 2e-9,
+            lsb: 1e-9,
+            noise_rms: 2e-9,
         };
         let mut a = NoisySensor::new(m, 7);
         let mut b = NoisySensor::new(m, 7);

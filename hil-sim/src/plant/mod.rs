@@ -1,8 +1,21 @@
 //! Plant models. Every plant advances under a zero-order-hold input and exposes its true outputs;
 //! the sensor model ([`crate::sensor`]) turns those into counts.
+//!
+//! | name | seed | inputs | outputs (sensor LSB) | sample rate |
+//! |---|---|---|---|---|
+//! | `piezo_stage` | 1 | X, Y drive (V) | X, Y position (1 nm) | 125 kHz (seed), 10 kHz demo |
+//! | `piezo_actuator` | 5 | drive (V) | position (0.1 µm) | 1 kHz |
+//! | `arm` | 2 | joint torques τ1, τ2 (N·m) | joint angles θ1, θ2 (2π/2¹⁸ rad) | 1 kHz |
+//!
+//! Each plant's module documents its model, its parameters and the choices made where the
+//! seed is not legible.
 
+pub mod arm;
+pub mod piezo_actuator;
 pub mod piezo_stage;
 
+use crate::effects::chain::Effected;
+use crate::effects::{EffectError, EffectKind, EffectSet, Placement};
 use crate::sensor::SensorModel;
 use serde::Deserialize;
 
@@ -16,8 +29,10 @@ pub trait Plant {
     fn input_limits(&self) -> (f64, f64);
     /// One DAC count, in the input's SI unit.
     fn dac_lsb(&self) -> f64;
-    /// The sensor of every output.
-    fn sensor(&self) -> &SensorModel;
+    /// The sensor of `output`.
+    fn sensor(&self, output: usize) -> SensorModel;
+    /// Full-scale range of `output`, in its SI unit: sizes the default of an effect.
+    fn output_span(&self, output: usize) -> f64;
     /// Hold inputs `u` (SI) for `dt_s` seconds.
     fn advance(&mut self, u: &[f64], dt_s: f64);
     /// True outputs (SI) now.
@@ -65,24 +80,39 @@ pub enum PlantFileError {
     /// A known name or kind that is not one of the plants.
     #[error("unknown plant `{0}`: known plants are {known}", known = KNOWN_PLANTS.join(", "))]
     Unknown(String),
-    /// A parameter out of range.
+    /// A parameter out of range, or an effect the plant refuses.
     #[error("{path}: {source}")]
     Invalid {
         /// The file.
         path: String,
         /// Which parameter.
-        source: InvalidPlant,
+        source: BuildError,
     },
 }
 
+/// Why a plant could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BuildError {
+    /// A plant parameter out of range.
+    #[error(transparent)]
+    Plant(#[from] InvalidPlant),
+    /// An effect parameter out of range, or an effect that does not apply.
+    #[error(transparent)]
+    Effect(#[from] EffectError),
+}
+
 /// Seed plant names, which are also the `kind` values of plant TOML files.
-pub const KNOWN_PLANTS: &[&str] = &["piezo_stage"];
+pub const KNOWN_PLANTS: &[&str] = &["piezo_stage", "piezo_actuator", "arm"];
 
 /// A plant description as TOML: `kind` plus the kind's parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PlantSpec {
     /// See [`piezo_stage::PiezoStageParams`].
     PiezoStage(piezo_stage::PiezoStageParams),
+    /// See [`piezo_actuator::PiezoActuatorParams`].
+    PiezoActuator(piezo_actuator::PiezoActuatorParams),
+    /// See [`arm::ArmParams`].
+    Arm(arm::ArmParams),
 }
 
 impl PlantSpec {
@@ -90,8 +120,142 @@ impl PlantSpec {
     pub fn by_name(name: &str) -> Result<Self, PlantFileError> {
         match name {
             "piezo_stage" => Ok(PlantSpec::PiezoStage(piezo_stage::PiezoStageParams::seed1())),
+            "piezo_actuator" => Ok(PlantSpec::PiezoActuator(
+                piezo_actuator::PiezoActuatorParams::seed5(),
+            )),
+            "arm" => Ok(PlantSpec::Arm(arm::ArmParams::seed2())),
             other => Err(PlantFileError::Unknown(other.to_string())),
         }
+    }
+
+    /// The plant's name (its TOML `kind`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            PlantSpec::PiezoStage(_) => "piezo_stage",
+            PlantSpec::PiezoActuator(_) => "piezo_actuator",
+            PlantSpec::Arm(_) => "arm",
+        }
+    }
+
+    /// The seed's sample period for this plant, in s.
+    pub fn seed_sample_period_s(&self) -> f64 {
+        match self {
+            PlantSpec::PiezoStage(_) => 1.0 / 125_000.0,
+            PlantSpec::PiezoActuator(_) | PlantSpec::Arm(_) => 1e-3,
+        }
+    }
+
+    /// Units of the inputs and outputs, for CSV metadata, e.g. (`V`, `m`).
+    pub fn units(&self) -> (&'static str, &'static str) {
+        match self {
+            PlantSpec::PiezoStage(_) | PlantSpec::PiezoActuator(_) => ("V", "m"),
+            PlantSpec::Arm(_) => ("N·m", "rad"),
+        }
+    }
+
+    /// The effects switched on.
+    pub fn effects(&self) -> &EffectSet {
+        match self {
+            PlantSpec::PiezoStage(p) => &p.effects,
+            PlantSpec::PiezoActuator(p) => &p.effects,
+            PlantSpec::Arm(p) => &p.effects,
+        }
+    }
+
+    /// The effects switched on, to change.
+    pub fn effects_mut(&mut self) -> &mut EffectSet {
+        match self {
+            PlantSpec::PiezoStage(p) => &mut p.effects,
+            PlantSpec::PiezoActuator(p) => &mut p.effects,
+            PlantSpec::Arm(p) => &mut p.effects,
+        }
+    }
+
+    /// Where `effect` acts on this plant; `None` where it makes no physical sense.
+    pub fn placement(&self, effect: EffectKind) -> Option<Placement> {
+        use EffectKind as E;
+        use Placement::{Input, Output, Plant as Inside};
+        let universal = match effect {
+            E::Delay | E::ActuatorLag | E::Saturation | E::DeadZone => Some(Input),
+            E::Quantization | E::Drift => Some(Output),
+            E::SensorNoise | E::ParameterMismatch => Some(Inside),
+            _ => None,
+        };
+        universal.or(match (self, effect) {
+            // Piezo plants: ferroic actuator, flexure guidance (no contact, no gears).
+            (PlantSpec::PiezoStage(_), E::Creep | E::CubicStiffness) => Some(Inside),
+            (PlantSpec::PiezoActuator(_), E::Creep | E::Resonance) => Some(Output),
+            (PlantSpec::PiezoActuator(_), E::CubicStiffness) => Some(Inside),
+            (
+                PlantSpec::PiezoStage(_) | PlantSpec::PiezoActuator(_),
+                E::Hysteresis | E::RateDependentHysteresis,
+            ) => Some(Input),
+            (PlantSpec::PiezoStage(_), E::Resonance) => Some(Output),
+            // The arm: geared joints with bearings, links that flex.
+            (PlantSpec::Arm(_), E::CoulombFriction | E::StribeckFriction) => Some(Inside),
+            (PlantSpec::Arm(_), E::Backlash | E::Resonance) => Some(Output),
+            _ => None,
+        })
+    }
+
+    /// Check every effect against the plant: its parameters, and that it applies here.
+    pub fn check_effects(&self) -> Result<(), EffectError> {
+        let effects = self.effects();
+        effects.validate()?;
+        for kind in effects.kinds() {
+            if self.placement(kind).is_none() {
+                let accepted: Vec<_> = EffectKind::ALL
+                    .iter()
+                    .filter(|k| self.placement(**k).is_some())
+                    .map(|k| k.name())
+                    .collect();
+                return Err(EffectError::Refused {
+                    effect: kind.name(),
+                    plant: self.name(),
+                    requires: kind.requires(),
+                    accepted: accepted.join(", "),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The simulated plant with all its effects: the plant's own ones inside it, the signal
+    /// ones around it.
+    pub fn build(&self) -> Result<Box<dyn Plant + Send>, BuildError> {
+        self.check_effects()?;
+        let effects = self.effects();
+        let placed = |p: Placement| -> Vec<EffectKind> {
+            effects
+                .kinds()
+                .into_iter()
+                .filter(|k| self.placement(*k) == Some(p))
+                .collect()
+        };
+        let (input, output) = (placed(Placement::Input), placed(Placement::Output));
+        fn wrap<P: Plant + Send + 'static>(
+            plant: P,
+            effects: &EffectSet,
+            input: &[EffectKind],
+            output: &[EffectKind],
+        ) -> Box<dyn Plant + Send> {
+            Box::new(Effected::new(plant, effects, input, output))
+        }
+        Ok(match self {
+            PlantSpec::PiezoStage(p) => wrap(
+                piezo_stage::PiezoStage::new(p.clone())?,
+                effects,
+                &input,
+                &output,
+            ),
+            PlantSpec::PiezoActuator(p) => wrap(
+                piezo_actuator::PiezoActuator::new(p.clone())?,
+                effects,
+                &input,
+                &output,
+            ),
+            PlantSpec::Arm(p) => wrap(arm::Arm::new(p.clone())?, effects, &input, &output),
+        })
     }
 
     /// Parse TOML text (`path` only names it in errors).
@@ -112,6 +276,8 @@ impl PlantSpec {
             .join("\n");
         let spec = match kind.as_str() {
             "piezo_stage" => PlantSpec::PiezoStage(parse(&body, path)?),
+            "piezo_actuator" => PlantSpec::PiezoActuator(parse(&body, path)?),
+            "arm" => PlantSpec::Arm(parse(&body, path)?),
             other => return Err(PlantFileError::Unknown(other.to_string())),
         };
         spec.validate().map_err(|source| PlantFileError::Invalid {
@@ -121,11 +287,14 @@ impl PlantSpec {
         Ok(spec)
     }
 
-    /// Check every parameter.
-    pub fn validate(&self) -> Result<(), InvalidPlant> {
+    /// Check every parameter and effect.
+    pub fn validate(&self) -> Result<(), BuildError> {
         match self {
-            PlantSpec::PiezoStage(p) => p.validate(),
+            PlantSpec::PiezoStage(p) => p.validate()?,
+            PlantSpec::PiezoActuator(p) => p.validate()?,
+            PlantSpec::Arm(p) => p.validate()?,
         }
+        Ok(self.check_effects()?)
     }
 }
 
@@ -178,12 +347,60 @@ mod tests {
         assert!(err.contains("piezo_stage"), "{err}");
     }
 
+    fn to_toml(spec: &PlantSpec) -> String {
+        let body = match spec {
+            PlantSpec::PiezoStage(p) => toml::to_string(p),
+            PlantSpec::PiezoActuator(p) => toml::to_string(p),
+            PlantSpec::Arm(p) => toml::to_string(p),
+        };
+        format!("kind = \"{}\"\n{}", spec.name(), body.unwrap())
+    }
+
     #[test]
-    fn seed_plant_round_trips_through_toml() {
-        let PlantSpec::PiezoStage(p) = PlantSpec::by_name("piezo_stage").unwrap();
-        let mut text = toml::to_string(&p).unwrap();
-        text.insert_str(0, "kind = \"piezo_stage\"\n");
-        let back = PlantSpec::from_toml(&text, "x.toml").unwrap();
-        assert_eq!(back, PlantSpec::PiezoStage(p));
+    fn seed_plants_round_trip_through_toml() {
+        for name in KNOWN_PLANTS {
+            let spec = PlantSpec::by_name(name).unwrap();
+            assert_eq!(spec.name(), *name);
+            let back = PlantSpec::from_toml(&to_toml(&spec), "x.toml").unwrap();
+            assert_eq!(back, spec);
+            spec.build().unwrap();
+        }
+    }
+
+    #[test]
+    fn an_effect_that_does_not_apply_is_refused_with_the_reason() {
+        let mut spec = PlantSpec::by_name("piezo_stage").unwrap();
+        spec.effects_mut()
+            .merge(EffectSet::parse_arg("coulomb_friction").unwrap());
+        let err = spec.build().err().unwrap().to_string();
+        assert!(
+            err.contains("`coulomb_friction` does not apply to plant `piezo_stage`"),
+            "{err}"
+        );
+        assert!(err.contains("sliding or rolling contact"), "{err}");
+        assert!(err.contains("creep"), "accepted list: {err}");
+        let text = "kind = \"arm\"\n[effects.creep]\n";
+        let body = to_toml(&PlantSpec::by_name("arm").unwrap());
+        let err = PlantSpec::from_toml(&format!("{body}\n{}", &text[13..]), "arm.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("arm.toml: effect `creep` does not apply"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn every_plant_accepts_the_universal_effects() {
+        for name in KNOWN_PLANTS {
+            let spec = PlantSpec::by_name(name).unwrap();
+            for kind in [
+                EffectKind::Delay,
+                EffectKind::Drift,
+                EffectKind::ParameterMismatch,
+            ] {
+                assert!(spec.placement(kind).is_some(), "{name} {kind:?}");
+            }
+        }
     }
 }

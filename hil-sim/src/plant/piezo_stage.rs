@@ -14,38 +14,12 @@
 //! per control period; creep by its exact first-order step.
 
 use super::{InvalidPlant, Plant};
+use crate::effects::creep::CreepElements;
+pub use crate::effects::CreepParams;
+use crate::effects::{EffectSet, ParameterMismatch};
 use crate::sensor::SensorModel;
 use plantlab_shared::params::{BoucWenParams, SEED1_AMPLIFICATION, SEED1_D_M_PER_V};
 use serde::{Deserialize, Serialize};
-
-/// Creep of a piezo stack: first-order (Kelvin–Voigt) elements, one per decade of time constant,
-/// each of weight `per_decade·g`: their sum approximates the logarithmic creep law
-/// `x(t) ≈ x(t0)·(1 + per_decade·log10(t/t0))` over the decades spanned by `tau_s`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CreepParams {
-    /// Creep per decade of time, as a fraction of the static displacement (typ. 0.01–0.02).
-    pub per_decade: f64,
-    /// Time constants of the elements, in s (one per decade).
-    pub tau_s: Vec<f64>,
-}
-
-impl Default for CreepParams {
-    fn default() -> Self {
-        Self {
-            per_decade: 0.015,
-            tau_s: vec![0.01, 0.1, 1.0, 10.0],
-        }
-    }
-}
-
-/// Truth effects the nominal model lacks, switched on per run.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PiezoStageEffects {
-    /// Creep (drift after a step), off when absent.
-    pub creep: Option<CreepParams>,
-}
 
 /// Parameters of the XY piezo stage (TOML `kind = "piezo_stage"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -73,9 +47,11 @@ pub struct PiezoStageParams {
     pub sensor: SensorModel,
     /// RK4 steps of the mechanics per control period.
     pub substeps: u32,
-    /// Switchable truth effects.
+    /// Switchable truth effects (the stage itself models `creep`, `cubic_stiffness` and
+    /// `parameter_mismatch`; the signal-level ones are applied by
+    /// [`crate::plant::PlantSpec::build`]).
     #[serde(default)]
-    pub effects: PiezoStageEffects,
+    pub effects: EffectSet,
 }
 
 impl PiezoStageParams {
@@ -95,12 +71,23 @@ impl PiezoStageParams {
             u_max_v: 150.0,
             dac_lsb_v: 180.0 / 65535.0,
             sensor: SensorModel {
-                lsb_m: 1e-9,
-                noise_rms_m: 1e-9,
+                lsb: 1e-9,
+                noise_rms: 1e-9,
             },
             substeps: 4,
-            effects: PiezoStageEffects::default(),
+            effects: EffectSet::default(),
         }
+    }
+
+    /// The stage as the machine is when `m` says how it differs from the nominal: the mode
+    /// frequency scales with `√(k/m)` (the payload adds to the platform's moving mass
+    /// [`MOVING_MASS_KG`]) and the damping ratio with `c/√(k·m)`.
+    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+        let mass = m.mass_scale * (1.0 + m.payload_kg / MOVING_MASS_KG);
+        let mut p = self.clone();
+        p.resonance_hz *= (m.stiffness_scale / mass).sqrt();
+        p.damping_ratio *= m.damping_scale / (m.stiffness_scale * mass).sqrt();
+        p
     }
 
     /// Static gain `g = A·d`, in m/V.
@@ -116,7 +103,7 @@ impl PiezoStageParams {
             ("stack_d_m_per_v", self.stack_d_m_per_v),
             ("amplification", self.amplification),
             ("dac_lsb_v", self.dac_lsb_v),
-            ("sensor.lsb_m", self.sensor.lsb_m),
+            ("sensor.lsb", self.sensor.lsb),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -127,7 +114,7 @@ impl PiezoStageParams {
             ("crosstalk", self.crosstalk),
             ("u_min_v", self.u_min_v),
             ("u_max_v", self.u_max_v),
-            ("sensor.noise_rms_m", self.sensor.noise_rms_m),
+            ("sensor.noise_rms", self.sensor.noise_rms),
             ("bouc_wen.alpha", self.bouc_wen.alpha as f64),
             ("bouc_wen.beta_per_v", self.bouc_wen.beta_per_v as f64),
             ("bouc_wen.gamma_per_v", self.bouc_wen.gamma_per_v as f64),
@@ -144,39 +131,29 @@ impl PiezoStageParams {
                 "must exceed u_min_v",
             ));
         }
-        if self.sensor.noise_rms_m < 0.0 {
-            let v = self.sensor.noise_rms_m;
-            return Err(InvalidPlant::new("sensor.noise_rms_m", v, "must be ≥ 0"));
+        if self.sensor.noise_rms < 0.0 {
+            let v = self.sensor.noise_rms;
+            return Err(InvalidPlant::new("sensor.noise_rms", v, "must be ≥ 0"));
         }
         if self.substeps == 0 || self.substeps > 10_000 {
             let v = self.substeps as f64;
             return Err(InvalidPlant::new("substeps", v, "must be 1..=10000"));
         }
-        if let Some(c) = &self.effects.creep {
-            if !(c.per_decade.is_finite() && c.per_decade >= 0.0) {
-                let v = c.per_decade;
-                return Err(InvalidPlant::new(
-                    "effects.creep.per_decade",
-                    v,
-                    "must be ≥ 0",
-                ));
-            }
-            if let Some(&t) = c.tau_s.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
-                return Err(InvalidPlant::new("effects.creep.tau_s", t, "must be > 0"));
-            }
-        }
         Ok(())
     }
 }
 
+/// Moving mass of one axis's platform, in kg: a small AFM flexure stage (the seed gives none).
+pub const MOVING_MASS_KG: f64 = 0.05;
+
 /// State of one axis.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct Axis {
     x: f64,
     v: f64,
     h: f64,
     u: f64,
-    creep: Vec<f64>,
+    creep: Option<CreepElements>,
 }
 
 /// The simulated stage.
@@ -186,38 +163,41 @@ pub struct PiezoStage {
     axes: [Axis; 2],
     omega2: f64,
     two_zeta_omega: f64,
-    /// Weight of every creep element, `per_decade·g`, in m/V.
-    creep_gain: f64,
-    /// `exp(−dt/τ_k)` of each creep element for the period `creep_decay_dt`.
-    creep_decay: Vec<f64>,
-    /// Period the decays were computed for, in s (NaN: not yet).
-    creep_decay_dt: f64,
+    /// Cubic stiffening `c/x_fs²` (0: linear flexure), in 1/m².
+    cubic_per_m2: f64,
 }
 
 /// Largest voltage increment of one RK4 sub-step of the hysteresis, in V.
 const HYSTERESIS_SUBSTEP_V: f64 = 0.1;
 
 impl PiezoStage {
-    /// A stage at rest (0 V, no hysteresis, no creep) with parameters `p` (validated).
+    /// A stage at rest (0 V, no hysteresis, no creep) with parameters `p` (validated); its
+    /// `creep`, `cubic_stiffness` and `parameter_mismatch` effects are modelled here.
     pub fn new(p: PiezoStageParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
-        let omega = 2.0 * core::f64::consts::PI * p.resonance_hz;
-        // One element per decade: each settles over about one decade around its τ, so the sum
-        // rises by per_decade of the static displacement per decade of time.
-        let (creep_gain, elements) = p.effects.creep.as_ref().map_or((0.0, 0), |c| {
-            (c.per_decade * p.gain_m_per_v(), c.tau_s.len())
-        });
-        let axis = Axis {
-            creep: vec![0.0; elements],
-            ..Axis::default()
+        let p = match &p.effects.parameter_mismatch {
+            Some(m) => p.mismatched(m),
+            None => p,
         };
+        let omega = 2.0 * core::f64::consts::PI * p.resonance_hz;
+        // Creep grows from the stack's static displacement g·u (see `advance`).
+        let axis = Axis {
+            x: 0.0,
+            v: 0.0,
+            h: 0.0,
+            u: 0.0,
+            creep: p.effects.creep.as_ref().map(CreepElements::new),
+        };
+        let stroke = p.gain_m_per_v() * (p.u_max_v - p.u_min_v);
+        let cubic_per_m2 = p
+            .effects
+            .cubic_stiffness
+            .map_or(0.0, |c| c.coefficient.unwrap_or(0.2) / (stroke * stroke));
         Ok(Self {
             omega2: omega * omega,
             two_zeta_omega: 2.0 * p.damping_ratio * omega,
             axes: [axis.clone(), axis],
-            creep_gain,
-            creep_decay: vec![0.0; elements],
-            creep_decay_dt: f64::NAN,
+            cubic_per_m2,
             p,
         })
     }
@@ -265,8 +245,12 @@ impl Plant for PiezoStage {
         self.p.dac_lsb_v
     }
 
-    fn sensor(&self) -> &SensorModel {
-        &self.p.sensor
+    fn sensor(&self, _output: usize) -> SensorModel {
+        self.p.sensor
+    }
+
+    fn output_span(&self, _output: usize) -> f64 {
+        self.p.gain_m_per_v() * (self.p.u_max_v - self.p.u_min_v)
     }
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
@@ -284,12 +268,12 @@ impl Plant for PiezoStage {
         ];
         let c = self.p.crosstalk;
         let h = dt_s / self.p.substeps as f64;
-        let (w2, tzw) = (self.omega2, self.two_zeta_omega);
+        let (w2, tzw, k3) = (self.omega2, self.two_zeta_omega, self.cubic_per_m2);
         for i in 0..2 {
-            let creep: f64 = self.axes[i].creep.iter().sum();
+            let creep = self.axes[i].creep.as_ref().map_or(0.0, CreepElements::sum);
             let q = stack[i] + c * stack[1 - i] + creep;
             let a = &mut self.axes[i];
-            let f = |x: f64, v: f64| (v, w2 * (q - x) - tzw * v);
+            let f = |x: f64, v: f64| (v, w2 * (q - x - k3 * x * x * x) - tzw * v);
             for _ in 0..self.p.substeps {
                 let (k1x, k1v) = f(a.x, a.v);
                 let (k2x, k2v) = f(a.x + 0.5 * h * k1x, a.v + 0.5 * h * k1v);
@@ -299,18 +283,9 @@ impl Plant for PiezoStage {
                 a.v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
             }
         }
-        if let Some(creep) = &self.p.effects.creep {
-            if self.creep_decay_dt != dt_s {
-                for (decay, tau) in self.creep_decay.iter_mut().zip(&creep.tau_s) {
-                    *decay = (-dt_s / tau).exp();
-                }
-                self.creep_decay_dt = dt_s;
-            }
-            let k = self.creep_gain;
-            for a in &mut self.axes {
-                for (z, decay) in a.creep.iter_mut().zip(&self.creep_decay) {
-                    *z = decay * *z + (1.0 - decay) * k * a.u;
-                }
+        for a in &mut self.axes {
+            if let Some(creep) = &mut a.creep {
+                creep.advance(g * a.u, dt_s);
             }
         }
     }
@@ -395,11 +370,5 @@ mod tests {
         let mut p = PiezoStageParams::seed1();
         p.resonance_hz = -1.0;
         assert_eq!(PiezoStage::new(p).unwrap_err().field, "resonance_hz");
-        let mut p = PiezoStageParams::seed1();
-        p.effects.creep = Some(CreepParams {
-            per_decade: 0.01,
-            tau_s: vec![1.0, 0.0],
-        });
-        assert_eq!(PiezoStage::new(p).unwrap_err().field, "effects.creep.tau_s");
     }
 }
