@@ -20,6 +20,8 @@ const RESONANCE_SUBSTEPS: u32 = 4;
 enum InputStage {
     Delay {
         delay_s: Option<f64>,
+        /// Drive before the run (the line starts full of it).
+        rest: f64,
         line: VecDeque<f64>,
     },
     Saturation {
@@ -32,7 +34,7 @@ enum InputStage {
     },
     Lag {
         tau_s: Option<f64>,
-        state: Option<f64>,
+        state: f64,
     },
     Backlash(PlayOperator),
     Hysteresis {
@@ -46,13 +48,17 @@ enum InputStage {
 impl InputStage {
     fn apply(&mut self, u: f64, dt_s: f64) -> f64 {
         match self {
-            InputStage::Delay { delay_s, line } => {
+            InputStage::Delay {
+                delay_s,
+                rest,
+                line,
+            } => {
                 let n = (delay_s.unwrap_or(2.0 * dt_s) / dt_s).round().max(0.0) as usize;
                 if n == 0 {
                     return u;
                 }
                 while line.len() < n {
-                    line.push_front(line.front().copied().unwrap_or(u));
+                    line.push_front(*rest);
                 }
                 line.push_back(u);
                 line.pop_front().unwrap_or(u)
@@ -64,10 +70,9 @@ impl InputStage {
             }
             InputStage::Lag { tau_s, state } => {
                 let tau = tau_s.unwrap_or(5.0 * dt_s);
-                let x = state.get_or_insert(u);
                 // Exact step of the first-order lag under a held command.
-                *x = u + (*x - u) * (-dt_s / tau).exp();
-                *x
+                *state = u + (*state - u) * (-dt_s / tau).exp();
+                *state
             }
             InputStage::Backlash(p) => p.update(u, p.radius),
             InputStage::Hysteresis {
@@ -90,6 +95,8 @@ enum OutputStage {
     Resonance {
         frequency_hz: Option<f64>,
         damping_ratio: f64,
+        /// Output before the run (the mode starts at rest there).
+        rest: f64,
         mode: Option<Mode>,
     },
     Backlash(PlayOperator),
@@ -124,12 +131,13 @@ impl OutputStage {
             OutputStage::Resonance {
                 frequency_hz,
                 damping_ratio,
+                rest,
                 mode,
             } => {
                 let f = frequency_hz.unwrap_or(0.1 / dt_s);
                 let m = mode.get_or_insert_with(|| {
                     let mut m = Mode::new(f, *damping_ratio);
-                    m.x = y;
+                    m.x = *rest;
                     m
                 });
                 m.advance(y, dt_s, RESONANCE_SUBSTEPS);
@@ -174,6 +182,7 @@ impl<P: Plant> Effected<P> {
         if let Some(d) = effects.delay.filter(|_| on_input(&EffectKind::Delay)) {
             input_chain.push(InputStage::Delay {
                 delay_s: d.delay_s,
+                rest: u0,
                 line: VecDeque::new(),
             });
         }
@@ -201,7 +210,7 @@ impl<P: Plant> Effected<P> {
         {
             input_chain.push(InputStage::Lag {
                 tau_s: l.tau_s,
-                state: None,
+                state: u0,
             });
         }
         if let Some(b) = effects.backlash.filter(|_| on_input(&EffectKind::Backlash)) {
@@ -249,6 +258,7 @@ impl<P: Plant> Effected<P> {
                     chain.push(OutputStage::Resonance {
                         frequency_hz: r.frequency_hz,
                         damping_ratio: r.damping_ratio.unwrap_or(0.02),
+                        rest: y0[i],
                         mode: None,
                     });
                 }
