@@ -70,6 +70,66 @@ pub struct RunStats {
     pub wall_s: f64,
     /// Bytes sent and received by the host.
     pub bytes: (u64, u64),
+    /// How well the periods kept to wall time, for a paced run.
+    pub pacing: Option<PacingStats>,
+}
+
+/// How a run is paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Pacing {
+    /// As fast as the firmware answers.
+    #[default]
+    AsFastAsPossible,
+    /// Each Sensor frame is sent at its sample time in wall time (for real boards).
+    Realtime,
+}
+
+/// Timing of a paced run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PacingStats {
+    /// Periods per second of wall time achieved.
+    pub achieved_hz: f64,
+    /// RMS of the lateness of each Sensor frame against its schedule, in s.
+    pub jitter_rms_s: f64,
+    /// Largest lateness, in s.
+    pub jitter_max_s: f64,
+}
+
+/// Spin (rather than sleep) for the last part of a wait: OS sleeps overshoot by ~50–100 µs.
+const SPIN_S: f64 = 200e-6;
+
+/// Wait until `start + at_s`; returns how late the wait ended, in s.
+fn wait_until(start: Instant, at_s: f64) -> f64 {
+    let early = at_s - start.elapsed().as_secs_f64();
+    if early > SPIN_S {
+        std::thread::sleep(Duration::from_secs_f64(early - SPIN_S));
+    }
+    while start.elapsed().as_secs_f64() < at_s {
+        std::hint::spin_loop();
+    }
+    start.elapsed().as_secs_f64() - at_s
+}
+
+/// Frames needed to recover from the faults at `faulted` (lockstep `seq`s): for each fault,
+/// the clean periods that follow it until one is answered, the largest over all faults (1:
+/// the first clean period after every fault was answered). `answered[k]` says whether
+/// period `k` got its Actuate.
+pub fn fault_recovery_frames(answered: &[bool], faulted: &std::collections::BTreeSet<u32>) -> u64 {
+    let mut worst = 0;
+    for &k in faulted {
+        let mut clean = 0;
+        for (j, &ok) in answered.iter().enumerate().skip(k as usize + 1) {
+            if faulted.contains(&(j as u32)) {
+                continue;
+            }
+            clean += 1;
+            if ok {
+                break;
+            }
+        }
+        worst = worst.max(clean);
+    }
+    worst
 }
 
 impl RunStats {
@@ -84,7 +144,7 @@ impl RunStats {
         format!(
             "steps={} answered={} timeouts={} stale={} duplicates={} failsafe_steps={} \
              saturated_steps={} host_bad_frames={} firmware_bad_frames={} \
-             firmware_failsafe_entries={} bytes_tx={} bytes_rx={} steps_per_s={:.0}",
+             firmware_failsafe_entries={} bytes_tx={} bytes_rx={} steps_per_s={:.0}{}",
             self.steps,
             self.answered,
             self.timeouts,
@@ -97,7 +157,13 @@ impl RunStats {
             fw.failsafe_entries,
             self.bytes.0,
             self.bytes.1,
-            self.steps_per_s()
+            self.steps_per_s(),
+            self.pacing.map_or(String::new(), |p| format!(
+                " realtime_hz={:.1} jitter_rms_us={:.1} jitter_max_us={:.1}",
+                p.achieved_hz,
+                p.jitter_rms_s * 1e6,
+                p.jitter_max_s * 1e6
+            ))
         )
     }
 }
@@ -117,6 +183,26 @@ pub fn run_lockstep<T: Transport>(
     plant: &mut dyn Plant,
     reference: &dyn Fn(f64, &mut [f64]),
     opts: &RunOptions,
+    record: impl FnMut(&Sample),
+) -> Result<RunStats, LinkError> {
+    run_lockstep_paced(
+        link,
+        plant,
+        reference,
+        opts,
+        Pacing::AsFastAsPossible,
+        record,
+    )
+}
+
+/// [`run_lockstep`] with a choice of pacing; a realtime run reports its achieved rate and
+/// jitter in [`RunStats::pacing`].
+pub fn run_lockstep_paced<T: Transport>(
+    link: &mut Link<T>,
+    plant: &mut dyn Plant,
+    reference: &dyn Fn(f64, &mut [f64]),
+    opts: &RunOptions,
+    pacing: Pacing,
     mut record: impl FnMut(&Sample),
 ) -> Result<RunStats, LinkError> {
     let (nu, ny) = (
@@ -138,9 +224,15 @@ pub fn run_lockstep<T: Transport>(
     let mut y_true = [0.0; MAX_CHANNELS];
     let mut r_si = [0.0; MAX_CHANNELS];
     let mut last_answered: Option<u32> = None;
+    let (mut late_sq, mut late_max) = (0.0f64, 0.0f64);
     for k in 0..opts.steps {
         let seq = k as u32;
         let t = k as f64 * opts.dt_s;
+        if pacing == Pacing::Realtime {
+            let late = wait_until(start, t);
+            late_sq += late * late;
+            late_max = late_max.max(late);
+        }
         plant.outputs_si(&mut y_true[..ny]);
         reference(t, &mut r_si[..ny]);
         let mut y = Channels::new();
@@ -207,6 +299,14 @@ pub fn run_lockstep<T: Transport>(
         stats.steps += 1;
     }
     stats.wall_s = start.elapsed().as_secs_f64();
+    if pacing == Pacing::Realtime {
+        let n = opts.steps.max(1) as f64;
+        stats.pacing = Some(PacingStats {
+            achieved_hz: opts.steps as f64 / stats.wall_s.max(1e-12),
+            jitter_rms_s: (late_sq / n).sqrt(),
+            jitter_max_s: late_max,
+        });
+    }
     // Ask the firmware for its counters: it answers a Status with its own.
     let request = link.status_request();
     let wait = opts.response_timeout.max(Duration::from_millis(200));

@@ -5,10 +5,14 @@
 use crate::link::Link;
 use crate::plant::Plant;
 use crate::qemu::{self, Qemu, QemuOptions};
-use crate::runner::{run_lockstep, RunOptions, RunStats, Sample};
-use crate::transport::{InProcess, LinkError, SerialTransport, TcpTransport, Transport};
+use crate::runner::{run_lockstep_paced, Pacing, RunOptions, RunStats, Sample};
+use crate::transport::{
+    Corrupting, FaultLog, FaultRates, InProcess, LinkError, SerialTransport, TcpTransport,
+    Transport,
+};
 use plantlab_shared::{Configure, ControllerConfig, Hello, LinkConfig};
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// Where the firmware runs.
@@ -87,6 +91,33 @@ pub struct Session {
 impl Session {
     /// Open the firmware `choice` and exchange Hello.
     pub fn open(choice: &FirmwareChoice) -> Result<Self, LinkError> {
+        Self::open_with(choice, |t| t)
+    }
+
+    /// Open the firmware `choice` with faults injected on the frames sent to it (`sent`) and
+    /// received from it (`received`), drawn from stream `seed`; the handshake and the first
+    /// configuration pass clean. Returns the session and the shared log of what was injected.
+    pub fn open_with_faults(
+        choice: &FirmwareChoice,
+        sent: FaultRates,
+        received: FaultRates,
+        seed: u64,
+    ) -> Result<(Self, Arc<Mutex<FaultLog>>), LinkError> {
+        let mut log = None;
+        let session = Self::open_with(choice, |t| {
+            let mut faulty = Corrupting::with_faults(t, sent, received, seed);
+            // Hello and Configure.
+            faulty.quiet_sends = 2;
+            log = Some(faulty.log_handle());
+            Box::new(faulty)
+        })?;
+        Ok((session, log.unwrap_or_default()))
+    }
+
+    fn open_with(
+        choice: &FirmwareChoice,
+        wrap: impl FnOnce(Box<dyn Transport>) -> Box<dyn Transport>,
+    ) -> Result<Self, LinkError> {
         let mut qemu_process = None;
         let transport: Box<dyn Transport> = match choice {
             FirmwareChoice::InProcess => Box::new(InProcess::new()),
@@ -107,7 +138,7 @@ impl Session {
             }
             FirmwareChoice::Serial { port, baud } => Box::new(SerialTransport::open(port, *baud)?),
         };
-        let mut link = Link::new(transport);
+        let mut link = Link::new(wrap(transport));
         let hello = link.handshake(Duration::from_secs(10))?;
         Ok(Self {
             link,
@@ -147,11 +178,31 @@ impl Session {
         opts: &RunOptions,
         record: impl FnMut(&Sample),
     ) -> Result<RunStats, LinkError> {
+        self.run_paced(
+            controller,
+            plant,
+            reference,
+            opts,
+            Pacing::AsFastAsPossible,
+            record,
+        )
+    }
+
+    /// [`Session::run`] with a choice of pacing.
+    pub fn run_paced(
+        &mut self,
+        controller: &ControllerConfig,
+        plant: &mut dyn Plant,
+        reference: &dyn Fn(f64, &mut [f64]),
+        opts: &RunOptions,
+        pacing: Pacing,
+        record: impl FnMut(&Sample),
+    ) -> Result<RunStats, LinkError> {
         let cfg = Configure {
             link: self.choice.link_config(),
             controller: controller.clone(),
         };
         self.link.configure(&cfg, Duration::from_secs(5))?;
-        run_lockstep(&mut self.link, plant, reference, opts, record)
+        run_lockstep_paced(&mut self.link, plant, reference, opts, pacing, record)
     }
 }

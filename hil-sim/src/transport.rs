@@ -323,58 +323,293 @@ impl<S: TimedStream> Transport for StreamTransport<S> {
     }
 }
 
-/// Test fault: flips one byte of a sent frame at a seeded rate, to exercise the bad-frame path.
+/// Per-frame probabilities of injected faults.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FaultRates {
+    /// The frame is lost.
+    pub drop: f64,
+    /// One byte of the frame is changed (never into a delimiter).
+    pub corrupt: f64,
+    /// The frame arrives twice.
+    pub duplicate: f64,
+    /// The frame arrives after the next one.
+    pub delay: f64,
+}
+
+/// Faults injected in one direction.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FaultCounts {
+    /// Frames dropped.
+    pub dropped: u64,
+    /// Frames corrupted.
+    pub corrupted: u64,
+    /// Frames duplicated.
+    pub duplicated: u64,
+    /// Frames delayed behind the next one.
+    pub delayed: u64,
+}
+
+/// What the fault injector did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct FaultLog {
+    /// On frames sent to the firmware.
+    pub to_firmware: FaultCounts,
+    /// On frames received from the firmware.
+    pub from_firmware: FaultCounts,
+    /// Lockstep `seq` of every Sensor or Actuate frame hit by a fault.
+    pub seqs: std::collections::BTreeSet<u32>,
+}
+
+/// Test faults: drops, corrupts, duplicates and delays frames at seeded rates, on the frames
+/// sent to the firmware (`rate` is their corruption) and on those received from it, to
+/// exercise every bad-frame path of both sides.
 pub struct Corrupting<T> {
     inner: T,
     /// Probability that a sent frame is corrupted.
     pub rate: f64,
+    /// Probabilities of a sent frame being dropped, duplicated, delayed (`corrupt` unused:
+    /// that is `rate`).
+    pub sent: FaultRates,
+    /// Fault probabilities of received frames.
+    pub received: FaultRates,
     rng: rand_chacha::ChaCha8Rng,
-    /// Frames corrupted so far.
+    /// Sent frames corrupted so far.
     pub corrupted: u64,
+    /// Frames sent before faults start (the handshake and configuration pass clean).
+    pub quiet_sends: u64,
+    sends: u64,
+    log: std::sync::Arc<std::sync::Mutex<FaultLog>>,
+    held_sent: Option<Vec<u8>>,
+    held_received: Option<Vec<u8>>,
+    rx_partial: Vec<u8>,
+    rx_ready: std::collections::VecDeque<u8>,
+}
+
+/// One fault drawn for a frame.
+enum Fault {
+    None,
+    Drop,
+    Corrupt,
+    Duplicate,
+    Delay,
+}
+
+/// Change one byte of `frame` (its delimiter excluded) without creating a delimiter.
+fn corrupt_frame(frame: &mut [u8], rng: &mut impl rand::Rng) {
+    let i = rng.gen_range(0..frame.len() - 1);
+    let byte = frame[i];
+    let flipped = byte ^ rng.gen_range(1..=255u8);
+    // Never create a delimiter: the frame stays one frame, with a bad byte.
+    frame[i] = match flipped {
+        0 if byte != 0xff => !byte,
+        0 => 0x55,
+        _ => flipped,
+    };
+}
+
+/// `seq` of a whole encoded Sensor or Actuate frame.
+fn frame_seq(frame: &[u8]) -> Option<u32> {
+    let mut decoder = plantlab_shared::FrameDecoder::new();
+    let mut seq = None;
+    decoder.feed(frame, |f| {
+        seq = match f {
+            Ok(plantlab_shared::Frame::Sensor(s)) => Some(s.seq),
+            Ok(plantlab_shared::Frame::Actuate(a)) => Some(a.seq),
+            _ => None,
+        }
+    });
+    seq
 }
 
 impl<T: Transport> Corrupting<T> {
     /// Corrupt each sent frame with probability `rate`, drawn from stream `seed`.
     pub fn new(inner: T, rate: f64, seed: u64) -> Self {
+        Self::with_faults(
+            inner,
+            FaultRates {
+                corrupt: rate,
+                ..FaultRates::default()
+            },
+            FaultRates::default(),
+            seed,
+        )
+    }
+
+    /// Inject `sent` faults on the frames sent and `received` on those received, drawn from
+    /// stream `seed`.
+    pub fn with_faults(inner: T, sent: FaultRates, received: FaultRates, seed: u64) -> Self {
         use rand::SeedableRng;
         Self {
             inner,
-            rate,
+            rate: sent.corrupt,
+            sent,
+            received,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
             corrupted: 0,
+            quiet_sends: 0,
+            sends: 0,
+            log: Default::default(),
+            held_sent: None,
+            held_received: None,
+            rx_partial: Vec::new(),
+            rx_ready: std::collections::VecDeque::new(),
         }
+    }
+
+    /// What was injected so far.
+    pub fn log(&self) -> FaultLog {
+        self.log_handle()
+            .lock()
+            .map(|l| l.clone())
+            .unwrap_or_default()
+    }
+
+    /// The log, shared: it stays readable once the transport is boxed into a link.
+    pub fn log_handle(&self) -> std::sync::Arc<std::sync::Mutex<FaultLog>> {
+        self.log.clone()
+    }
+
+    /// Draw the fault of one frame (at most one kind per frame).
+    fn draw(&mut self, rates: FaultRates) -> Fault {
+        use rand::Rng;
+        let x: f64 = self.rng.gen();
+        let mut edge = 0.0;
+        for (p, fault) in [
+            (rates.drop, Fault::Drop),
+            (rates.corrupt, Fault::Corrupt),
+            (rates.duplicate, Fault::Duplicate),
+            (rates.delay, Fault::Delay),
+        ] {
+            edge += p.clamp(0.0, 1.0);
+            if x < edge {
+                return fault;
+            }
+        }
+        Fault::None
+    }
+
+    /// Draw and apply a fault to `frame`, pushing the frames to deliver now onto `out`;
+    /// true when the frame is held back to go after the next one.
+    fn inject(
+        &mut self,
+        frame: &[u8],
+        rates: FaultRates,
+        sending: bool,
+        out: &mut Vec<Vec<u8>>,
+    ) -> bool {
+        let fault = if frame.len() > 1 && self.sends > self.quiet_sends {
+            self.draw(rates)
+        } else {
+            Fault::None
+        };
+        let log = self.log.clone();
+        let Ok(mut log) = log.lock() else {
+            out.push(frame.to_vec());
+            return false;
+        };
+        if !matches!(fault, Fault::None) {
+            if let Some(seq) = frame_seq(frame) {
+                log.seqs.insert(seq);
+            }
+        }
+        let counts = if sending {
+            &mut log.to_firmware
+        } else {
+            &mut log.from_firmware
+        };
+        match fault {
+            Fault::None => out.push(frame.to_vec()),
+            Fault::Drop => counts.dropped += 1,
+            Fault::Corrupt => {
+                let mut copy = frame.to_vec();
+                corrupt_frame(&mut copy, &mut self.rng);
+                counts.corrupted += 1;
+                if sending {
+                    self.corrupted += 1;
+                }
+                out.push(copy);
+            }
+            Fault::Duplicate => {
+                counts.duplicated += 1;
+                out.push(frame.to_vec());
+                out.push(frame.to_vec());
+            }
+            Fault::Delay => {
+                counts.delayed += 1;
+                return true;
+            }
+        }
+        false
     }
 }
 
 impl<T: Transport> Transport for Corrupting<T> {
     fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
-        use rand::Rng;
-        if bytes.len() > 1 && self.rng.gen_bool(self.rate.clamp(0.0, 1.0)) {
-            let mut copy = bytes.to_vec();
-            let i = self.rng.gen_range(0..copy.len() - 1);
-            let byte = copy[i];
-            let flipped = byte ^ self.rng.gen_range(1..=255u8);
-            // Never create a delimiter: the frame stays one frame, with a bad byte.
-            copy[i] = match flipped {
-                0 if byte != 0xff => !byte,
-                0 => 0x55,
-                _ => flipped,
-            };
-            self.corrupted += 1;
-            return self.inner.send(&copy);
+        let rates = FaultRates {
+            corrupt: self.rate,
+            ..self.sent
+        };
+        let mut out = Vec::new();
+        self.sends += 1;
+        let held = self.inject(bytes, rates, true, &mut out);
+        if let Some(late) = self.held_sent.take() {
+            out.push(late);
         }
-        self.inner.send(bytes)
+        if held {
+            self.held_sent = Some(bytes.to_vec());
+        }
+        for frame in out {
+            self.inner.send(&frame)?;
+        }
+        Ok(())
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> Result<usize, LinkError> {
-        self.inner.recv(buf, deadline)
+        let mut chunk = [0u8; 512];
+        while self.rx_ready.is_empty() {
+            let n = self.inner.recv(&mut chunk, deadline)?;
+            if n == 0 {
+                return Ok(0);
+            }
+            for &b in &chunk[..n] {
+                self.rx_partial.push(b);
+                if b != 0 {
+                    continue;
+                }
+                let frame = std::mem::take(&mut self.rx_partial);
+                let mut out = Vec::new();
+                let held = self.inject(&frame, self.received, false, &mut out);
+                if let Some(late) = self.held_received.take() {
+                    out.push(late);
+                }
+                if held {
+                    self.held_received = Some(frame);
+                }
+                self.rx_ready.extend(out.into_iter().flatten());
+            }
+        }
+        let n = self.rx_ready.len().min(buf.len());
+        for (slot, b) in buf.iter_mut().zip(self.rx_ready.drain(..n)) {
+            *slot = b;
+        }
+        Ok(n)
     }
 
     fn describe(&self) -> String {
+        let pct = |r: &FaultRates, corrupt: f64| {
+            format!(
+                "drop {:.1} %, corrupt {:.1} %, duplicate {:.1} %, delay {:.1} %",
+                r.drop * 100.0,
+                corrupt * 100.0,
+                r.duplicate * 100.0,
+                r.delay * 100.0
+            )
+        };
         format!(
-            "{} (corrupting {:.1} %)",
+            "{} (faults to firmware: {}; from firmware: {})",
             self.inner.describe(),
-            self.rate * 100.0
+            pct(&self.sent, self.rate),
+            pct(&self.received, self.received.corrupt)
         )
     }
 }

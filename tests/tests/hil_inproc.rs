@@ -2,9 +2,9 @@
 
 use plantlab_hil::link::Link;
 use plantlab_hil::plant::piezo_stage::PiezoStage;
-use plantlab_hil::runner::{run_lockstep, RunOptions, Sample};
+use plantlab_hil::runner::{fault_recovery_frames, run_lockstep, RunOptions, RunStats, Sample};
 use plantlab_hil::session::{FirmwareChoice, Session};
-use plantlab_hil::transport::{Corrupting, InProcess, LinkError, Transport};
+use plantlab_hil::transport::{Corrupting, FaultLog, FaultRates, InProcess, LinkError, Transport};
 use plantlab_host::demo::{self, Case, DemoOptions, Trajectory};
 use plantlab_shared::params::PiezoStageParams;
 use plantlab_shared::{Configure, ControllerConfig, Frame, Hello, LinkConfig, MAX_FRAME_LEN};
@@ -149,6 +149,99 @@ fn corrupted_frames_are_counted_and_the_run_completes() {
     assert_eq!(u64::from(fw.bad_frames()), corrupted);
     assert!(stats.timeouts >= corrupted - 1 && stats.timeouts <= corrupted);
     assert_eq!(stats.answered + stats.timeouts, 5000);
+}
+
+/// Run `steps` periods of the piezo stage through in-process faults `rates` (both directions);
+/// returns the statistics, who answered, what was injected, and the firmware's and host's
+/// bad-frame totals (read over a clean link afterwards).
+fn faulty_run(rates: FaultRates, steps: usize) -> (RunStats, Vec<bool>, FaultLog, u64, u64) {
+    let mut link = Link::new(Corrupting::with_faults(InProcess::new(), rates, rates, 11));
+    link.transport_mut().quiet_sends = 2;
+    link.handshake(Duration::from_secs(1)).unwrap();
+    let cfg = Configure {
+        link: LinkConfig {
+            timeout_ms: 60_000,
+            max_consecutive_bad_frames: 100,
+        },
+        controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
+    };
+    link.configure(&cfg, Duration::from_secs(1)).unwrap();
+    let mut plant = PiezoStage::new(demo::demo_plant(false)).unwrap();
+    let opts = RunOptions {
+        dt_s: demo::DT_S,
+        steps,
+        seed: 1,
+        response_timeout: Duration::ZERO,
+    };
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t % 0.32, r);
+    let mut answered = Vec::new();
+    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |s| {
+        answered.push(s.answered)
+    })
+    .unwrap();
+    let t = link.transport_mut();
+    (t.rate, t.sent, t.received) = (0.0, FaultRates::default(), FaultRates::default());
+    let log = t.log();
+    let fw = link
+        .request_status(Duration::ZERO)
+        .unwrap()
+        .expect("firmware status over the clean link")
+        .counters;
+    let host_bad = u64::from(link.counters.bad_frames());
+    (stats, answered, log, u64::from(fw.bad_frames()), host_bad)
+}
+
+#[test]
+fn one_percent_drops_and_corruption_are_all_counted_and_the_loop_recovers_within_one_frame() {
+    let rates = FaultRates {
+        drop: 0.01,
+        corrupt: 0.01,
+        ..FaultRates::default()
+    };
+    let (stats, answered, log, fw_bad, host_bad) = faulty_run(rates, 20_000);
+    assert_eq!(stats.steps, 20_000);
+    let (to, from) = (log.to_firmware, log.from_firmware);
+    assert!(to.dropped > 100 && to.corrupted > 100, "{log:?}");
+    assert!(from.dropped > 100 && from.corrupted > 100, "{log:?}");
+    // Every corrupted frame is detected and counted where it arrives.
+    assert_eq!(fw_bad, to.corrupted);
+    assert_eq!(host_bad, from.corrupted);
+    // Exactly the periods hit by a fault go unanswered, and the next clean one is answered.
+    for (k, &ok) in answered.iter().enumerate() {
+        assert_eq!(ok, !log.seqs.contains(&(k as u32)), "period {k}");
+    }
+    assert_eq!(stats.timeouts as usize, log.seqs.len());
+    assert_eq!(fault_recovery_frames(&answered, &log.seqs), 1);
+}
+
+#[test]
+fn duplicated_and_delayed_frames_are_dropped_as_duplicates_and_stale() {
+    let rates = FaultRates {
+        duplicate: 0.01,
+        delay: 0.01,
+        ..FaultRates::default()
+    };
+    let (stats, answered, log, fw_bad, host_bad) = faulty_run(rates, 20_000);
+    let (to, from) = (log.to_firmware, log.from_firmware);
+    assert_eq!((fw_bad, host_bad), (0, 0));
+    let duplicated = to.duplicated + from.duplicated;
+    let delayed = to.delayed + from.delayed;
+    assert!(duplicated > 200 && delayed > 200, "{log:?}");
+    // Every extra or late answer is dropped and counted: a few coincide (a duplicate of a
+    // delayed frame, a fault in the closing status exchange), so allow 2 %.
+    let summary = stats.summary();
+    let dropped = stats.duplicates_dropped + stats.stale_dropped;
+    assert!(dropped <= duplicated + delayed + 2, "{summary} {log:?}");
+    assert!(
+        dropped as f64 >= 0.98 * (duplicated + delayed) as f64,
+        "{summary} {log:?}"
+    );
+    // Only a delayed frame costs a period, and only its own.
+    assert!(stats.timeouts <= delayed);
+    for (k, &ok) in answered.iter().enumerate() {
+        assert!(ok || log.seqs.contains(&(k as u32)), "period {k}");
+    }
+    assert!(fault_recovery_frames(&answered, &log.seqs) <= 1);
 }
 
 /// A peer that answers every Hello with a Hello of another protocol version.
