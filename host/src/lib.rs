@@ -4,10 +4,12 @@
 //! - [`mod@bench`]: the benchmarks behind `plantlab bench`.
 //! - [`plot`]: SVG figures.
 //! - [`table`]: numeric tables read from data files, with file:line:column errors.
+//! - [`hil`]: `plantlab hil`, one HIL run of any plant with effects and faults.
 //! - [`identify`]: identification methods and their search spaces.
 
 pub mod bench;
 pub mod demo;
+pub mod hil;
 pub mod identify;
 pub mod plot;
 pub mod table;

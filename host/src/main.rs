@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
-use plantlab_host::{bench, demo};
+use plantlab_host::{bench, demo, hil};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -45,6 +45,51 @@ enum Command {
         #[arg(long)]
         no_creep: bool,
     },
+    /// One HIL run of a plant (with effects) against a controller, recorded as CSV.
+    Hil {
+        /// A plant TOML file, or a seed plant: piezo_stage, piezo_actuator, arm, pendulum,
+        /// multirotor, ship.
+        #[arg(long)]
+        plant: String,
+        /// The controller: a TOML file of `ControllerConfig` (e.g. a `[PiezoStage]` table, or
+        /// `Off = {}`).
+        #[arg(long)]
+        controller: PathBuf,
+        /// Where the controller runs: `inproc`, `qemu`, `tcp:HOST:PORT`, or a serial device.
+        #[arg(long, default_value = "inproc")]
+        firmware: String,
+        /// Baud rate of a serial device.
+        #[arg(long, default_value_t = 115_200)]
+        baud: u32,
+        /// Switch an effect on: NAME or NAME:key=value,… (repeatable). Names: delay,
+        /// actuator_lag, saturation, dead_zone, backlash, coulomb_friction, stribeck_friction,
+        /// hysteresis, rate_dependent_hysteresis, creep, resonance, cubic_stiffness,
+        /// quantization, drift, sensor_noise, parameter_mismatch.
+        #[arg(long = "effect")]
+        effects: Vec<String>,
+        /// Length of the run, in s.
+        #[arg(long)]
+        duration: f64,
+        /// Control period, in s (default: the controller's, else the plant's seed rate).
+        #[arg(long)]
+        dt: Option<f64>,
+        /// Reference on every output: none, step[:amplitude=A,offset=O] or
+        /// sine[:amplitude=A,offset=O,frequency_hz=F] (channel i lags i·90°).
+        #[arg(long, default_value = "step")]
+        reference: String,
+        /// Seed of the sensor noise and the injected faults.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Pace the periods in wall time (for real boards); reports rate and jitter.
+        #[arg(long)]
+        realtime: bool,
+        /// Inject faults in both directions: drop=P,corrupt=P,duplicate=P,delay=P.
+        #[arg(long)]
+        faults: Option<String>,
+        /// The CSV to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Benchmarks: one `name: value unit` line per figure.
     Bench {
         /// Also write the figures as JSON to FILE.
@@ -78,13 +123,14 @@ fn main() -> ExitCode {
 }
 
 /// Errors the user fixes by changing the command: a port that does not open, a configuration
-/// the firmware refuses.
+/// the firmware refuses, a plant, controller or option that is wrong.
 fn is_bad_input(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
-        matches!(
-            c.downcast_ref::<LinkError>(),
-            Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
-        )
+        c.is::<hil::HilInputError>()
+            || matches!(
+                c.downcast_ref::<LinkError>(),
+                Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
+            )
     })
 }
 
@@ -111,6 +157,53 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let results = demo::run_demo(&opts, |line| eprintln!("{line}"))?;
             print!("{}", demo::summary_table(&results));
             println!("wrote CSV runs and SVG plots to {}", out.display());
+            Ok(())
+        }
+        Command::Hil {
+            plant,
+            controller,
+            firmware,
+            baud,
+            effects,
+            duration,
+            dt,
+            reference,
+            seed,
+            realtime,
+            faults,
+            out,
+        } => {
+            let opts = hil::HilOptions {
+                plant,
+                controller,
+                firmware: FirmwareChoice::parse(&firmware, baud),
+                effects,
+                duration_s: duration,
+                dt_s: dt,
+                reference: hil::Reference::parse(&reference)?,
+                seed,
+                realtime,
+                faults: faults.as_deref().map(hil::parse_faults).transpose()?,
+                out: out.clone(),
+            };
+            let r = hil::run_hil(&opts, |line| eprintln!("{line}"))?;
+            println!("plant: {} (effects: {})", r.plant, r.effects);
+            println!("{}", r.stats.summary());
+            if let Some(f) = &r.faults {
+                let fw = r.stats.firmware.map(|s| s.counters).unwrap_or_default();
+                println!(
+                    "faults to firmware: {:?}; detected there: {} bad frames",
+                    f.to_firmware,
+                    fw.bad_frames()
+                );
+                println!(
+                    "faults from firmware: {:?}; detected here: {} bad frames",
+                    f.from_firmware,
+                    r.stats.host_rx.bad_frames()
+                );
+                println!("fault recovery: {} frame(s)", r.recovery_frames);
+            }
+            println!("wrote {}", out.display());
             Ok(())
         }
         Command::Bench {

@@ -60,3 +60,97 @@ fn bench_prints_one_figure_per_line() {
         assert!(value > 0.0, "{name}: {stdout}");
     }
 }
+
+fn project(path: &str) -> String {
+    format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn hil_runs_a_plant_file_with_effects_and_faults_and_writes_the_csv() {
+    let out = std::env::temp_dir().join(format!("plantlab-hil-{}.csv", std::process::id()));
+    let (code, stdout, err) = plantlab(&[
+        "hil",
+        "--plant",
+        &project("hil-sim/plants/piezo_stage_creep.toml"),
+        "--controller",
+        &project("hil-sim/controllers/piezo_stage_ff_pi.toml"),
+        "--effect",
+        "delay:delay_s=0.0002",
+        "--faults",
+        "drop=0.01,corrupt=0.01",
+        "--duration",
+        "0.2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("fault recovery: 1 frame(s)"), "{stdout}");
+    let csv = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        csv.contains("# effects: delay(delay_s=0.0002), creep("),
+        "{csv:.600}"
+    );
+    assert!(csv
+        .lines()
+        .any(|l| l == "t,u0,u1,y0,y1,r0,r1,u_counts0,u_counts1,cost,flags"));
+    assert!(csv
+        .lines()
+        .last()
+        .unwrap()
+        .starts_with("# stats: steps=2000"));
+    let _ = std::fs::remove_file(out);
+}
+
+#[test]
+fn hil_bad_input_is_named_with_exit_code_2_and_writes_nothing() {
+    let out = std::env::temp_dir().join(format!("plantlab-hil-bad-{}.csv", std::process::id()));
+    let bad_controller =
+        std::env::temp_dir().join(format!("plantlab-ctl-{}.toml", std::process::id()));
+    std::fs::write(&bad_controller, "[PiezoStage]\ndt_s = \"fast\"\n").unwrap();
+    let controller = project("hil-sim/controllers/piezo_stage_ff_pi.toml");
+    let cases: [(&[&str], &str); 5] = [
+        (&["--plant", "crane"], "unknown plant `crane`"),
+        (
+            &["--plant", "piezo_stage", "--effect", "coulomb_friction"],
+            "`coulomb_friction` does not apply to plant `piezo_stage`",
+        ),
+        (
+            &["--plant", "arm", "--effect", "wobble"],
+            "unknown effect `wobble`",
+        ),
+        (
+            &["--plant", "piezo_stage", "--dt", "0.001"],
+            "differs from the controller's dt_s",
+        ),
+        (
+            &[
+                "--plant",
+                "piezo_stage",
+                "--controller",
+                bad_controller.to_str().unwrap(),
+            ],
+            ":2:",
+        ),
+    ];
+    for (args, says) in cases {
+        let mut all = vec!["hil", "--duration", "0.01", "--out", out.to_str().unwrap()];
+        if !args.contains(&"--controller") {
+            all.extend(["--controller", controller.as_str()]);
+        }
+        all.extend(args);
+        let (code, _, err) = plantlab(&all);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!out.exists(), "nothing written for {args:?}");
+    }
+    let _ = std::fs::remove_file(bad_controller);
+}
+
+#[test]
+fn hil_help_lists_every_plant() {
+    let (code, stdout, _) = plantlab(&["hil", "--help"]);
+    assert_eq!(code, 0);
+    for name in plantlab_hil::plant::KNOWN_PLANTS {
+        assert!(stdout.contains(name), "{name} missing from --help");
+    }
+}

@@ -1,7 +1,9 @@
 //! End to end, in-process: the demo experiment closed loop, determinism, bad frames, bad peers.
 
+use plantlab_hil::effects::EffectSet;
 use plantlab_hil::link::Link;
 use plantlab_hil::plant::piezo_stage::PiezoStage;
+use plantlab_hil::plant::PlantSpec;
 use plantlab_hil::runner::{fault_recovery_frames, run_lockstep, RunOptions, RunStats, Sample};
 use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_hil::transport::{Corrupting, FaultLog, FaultRates, InProcess, LinkError, Transport};
@@ -311,4 +313,62 @@ fn bad_configuration_is_refused_with_the_field() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("axes[0].ki_v_per_m_s"), "{err}");
+}
+
+/// Run `plant` (by name, with `effects`) for `steps` periods of `dt_s` on the in-process
+/// firmware with `controller`; the samples and statistics.
+fn run_plant(
+    plant: &str,
+    effects: &[&str],
+    controller: &ControllerConfig,
+    dt_s: f64,
+    steps: usize,
+    seed: u64,
+) -> (Vec<Sample>, RunStats) {
+    let mut spec = PlantSpec::by_name(plant).unwrap();
+    for e in effects {
+        spec.effects_mut().merge(EffectSet::parse_arg(e).unwrap());
+    }
+    let mut plant = spec.build().unwrap();
+    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
+    let opts = RunOptions {
+        dt_s,
+        steps,
+        seed,
+        response_timeout: Duration::ZERO,
+    };
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t, r);
+    let mut samples = Vec::new();
+    let stats = session
+        .run(controller, plant.as_mut(), &reference, &opts, |s| {
+            samples.push(*s)
+        })
+        .unwrap();
+    (samples, stats)
+}
+
+#[test]
+fn every_plant_runs_through_the_lockstep_runner_with_the_off_law() {
+    for name in plantlab_hil::plant::KNOWN_PLANTS {
+        let (samples, stats) = run_plant(name, &["drift"], &ControllerConfig::Off, 1e-3, 500, 3);
+        assert_eq!(stats.answered, 500, "{name}: {}", stats.summary());
+        // Off: the safe output (0) on every drive, and the drifting sensor moves regardless.
+        assert!(
+            samples.iter().all(|s| s.u.iter().all(|&u| u == 0.0)),
+            "{name}"
+        );
+        let last = samples.last().unwrap();
+        assert!(last.y[0] > samples[0].y[0], "{name}: drift shows on y0");
+    }
+}
+
+#[test]
+fn same_seed_same_run_with_noise_and_effects() {
+    let controller = ControllerConfig::PiezoStage(PiezoStageParams::seed1(true));
+    let effects = ["sensor_noise", "delay", "hysteresis", "resonance"];
+    let run = |seed| run_plant("piezo_stage", &effects, &controller, demo::DT_S, 1500, seed).0;
+    let key = |s: &Sample| (s.u_counts, s.y.map(f64::to_bits));
+    let (a, b, c) = (run(4), run(4), run(5));
+    assert!(a.iter().map(key).eq(b.iter().map(key)));
+    assert!(!a.iter().map(key).eq(c.iter().map(key)));
 }
