@@ -39,4 +39,7 @@ fn effect_variants_carry_their_effects() {
         vec![EffectKind::Backlash, EffectKind::ParameterMismatch]
     );
     arm.build().unwrap();
+    let ship = load("ship_waves");
+    assert_eq!(ship.effects().kinds(), vec![EffectKind::Backlash]);
+    ship.build().unwrap();
 }

@@ -352,9 +352,15 @@ fn every_plant_runs_through_the_lockstep_runner_with_the_off_law() {
     for name in plantlab_hil::plant::KNOWN_PLANTS {
         let (samples, stats) = run_plant(name, &["drift"], &ControllerConfig::Off, 1e-3, 500, 3);
         assert_eq!(stats.answered, 500, "{name}: {}", stats.summary());
-        // Off: the safe output (0) on every drive, and the drifting sensor moves regardless.
+        // Off: every drive holds its rest value (0 within the input range), and the drifting
+        // sensor moves regardless.
+        let plant = PlantSpec::by_name(name).unwrap().build().unwrap();
+        let (lo, hi) = plant.input_limits();
+        let rest = (0.0f64.clamp(lo, hi) / plant.dac_lsb()).round() * plant.dac_lsb();
         assert!(
-            samples.iter().all(|s| s.u.iter().all(|&u| u == 0.0)),
+            samples
+                .iter()
+                .all(|s| s.u[..plant.inputs()].iter().all(|&u| u == rest)),
             "{name}"
         );
         let last = samples.last().unwrap();

@@ -1,6 +1,8 @@
 //! A lightly damped second-order mode driven by a quasi-static target: the mechanics of the
 //! piezo plants and the `resonance` effect.
 
+use crate::plant::integrate::rk4_step;
+
 /// `x'' = ω²·(q − x − c·x³/s²) − 2ζω·x'`: unit static gain, optional cubic stiffening of
 /// relative size `c` at the displacement `s` (0 for a linear spring).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,17 +45,12 @@ impl Mode {
     pub fn advance(&mut self, q: f64, dt_s: f64, substeps: u32) {
         let h = dt_s / substeps as f64;
         let (w2, tzw, c) = (self.omega2, self.two_zeta_omega, self.cubic);
-        let f = |x: f64, v: f64| (v, w2 * (q - x - c * x * x * x) - tzw * v);
-        let (mut x, mut v) = (self.x, self.v);
+        let mut s = [self.x, self.v];
         for _ in 0..substeps {
-            let (k1x, k1v) = f(x, v);
-            let (k2x, k2v) = f(x + 0.5 * h * k1x, v + 0.5 * h * k1v);
-            let (k3x, k3v) = f(x + 0.5 * h * k2x, v + 0.5 * h * k2v);
-            let (k4x, k4v) = f(x + h * k3x, v + h * k3v);
-            x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
-            v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+            rk4_step(&mut s, h, |&[x, v]| {
+                [v, w2 * (q - x - c * x * x * x) - tzw * v]
+            });
         }
-        self.x = x;
-        self.v = v;
+        [self.x, self.v] = s;
     }
 }

@@ -18,7 +18,8 @@
 //! set `gravity_m_per_s2` for a vertical arm). RK4 with `substeps` steps per period on
 //! (θ1, θ2, θ1', θ2', z1, z2).
 
-use super::{InvalidPlant, Plant};
+use super::integrate::rk4_step;
+use super::{extra_friction, InvalidPlant, Plant};
 use crate::effects::friction::{LuGreParams, Stribeck};
 use crate::effects::{EffectSet, ParameterMismatch};
 use crate::sensor::SensorModel;
@@ -216,20 +217,7 @@ impl Arm {
             b2: (m2 * c2 + mp * l2) * g,
             j: p.rotor_inertia_kg_m2,
         };
-        let scale = 0.05 * p.torque_limit_n_m;
-        let mut extra_friction = Vec::new();
-        if let Some(c) = p.effects.coulomb_friction {
-            extra_friction.push(Stribeck::coulomb(c.level.unwrap_or(scale)));
-        }
-        if let Some(s) = p.effects.stribeck_friction {
-            let fc = s.coulomb.unwrap_or(scale);
-            extra_friction.push(Stribeck {
-                coulomb: fc,
-                static_level: s.static_level.unwrap_or(1.5 * fc),
-                stribeck_velocity: s.stribeck_velocity.unwrap_or(0.05),
-                viscous: s.viscous.unwrap_or(0.0),
-            });
-        }
+        let extra_friction = extra_friction(&p.effects, 0.05 * p.torque_limit_n_m, 0.05);
         Ok(Self {
             p,
             k,
@@ -350,23 +338,11 @@ impl Plant for Arm {
         };
         let tau = [drive(0), drive(1)];
         let h = dt_s / self.p.substeps as f64;
-        let add = |x: &State, k: &State, s: f64| -> State {
-            let mut out = *x;
-            for (o, d) in out.iter_mut().zip(k) {
-                *o += s * d;
-            }
-            out
-        };
+        let mut x = self.x;
         for _ in 0..self.p.substeps {
-            let x = self.x;
-            let k1 = self.derivative(&x, tau);
-            let k2 = self.derivative(&add(&x, &k1, 0.5 * h), tau);
-            let k3 = self.derivative(&add(&x, &k2, 0.5 * h), tau);
-            let k4 = self.derivative(&add(&x, &k3, h), tau);
-            for i in 0..6 {
-                self.x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-            }
+            rk4_step(&mut x, h, |x| self.derivative(x, tau));
         }
+        self.x = x;
     }
 
     fn outputs_si(&self, y: &mut [f64]) {

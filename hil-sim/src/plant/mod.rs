@@ -5,16 +5,24 @@
 //! |---|---|---|---|---|
 //! | `piezo_stage` | 1 | X, Y drive (V) | X, Y position (1 nm) | 125 kHz (seed), 10 kHz demo |
 //! | `piezo_actuator` | 5 | drive (V) | position (0.1 µm) | 1 kHz |
-//! | `arm` | 2 | joint torques τ1, τ2 (N·m) | joint angles θ1, θ2 (2π/2¹⁸ rad) | 1 kHz |
+//! | `arm` | 2 | joint torques τ1, τ2 (N·m) | joint angles θ1, θ2 (2π/270 336 rad) | 1 kHz |
+//! | `pendulum` | 3 | torque (N·m) | angle from upright (2π/16 384 rad) | 1 kHz |
+//! | `multirotor` | 3 | PWM of motors 1, 2 (µs) | beam angle (2π/16 384 rad) | 1 kHz |
+//! | `ship` | 4 | interceptor command (%) | heave (0.1 mm), pitch (0.01°) | 100 Hz |
 //!
 //! Each plant's module documents its model, its parameters and the choices made where the
 //! seed is not legible.
 
 pub mod arm;
+pub mod integrate;
+pub mod multirotor;
+pub mod pendulum;
 pub mod piezo_actuator;
 pub mod piezo_stage;
+pub mod ship;
 
 use crate::effects::chain::Effected;
+use crate::effects::friction::Stribeck;
 use crate::effects::{EffectError, EffectKind, EffectSet, Placement};
 use crate::sensor::SensorModel;
 use serde::Deserialize;
@@ -102,7 +110,14 @@ pub enum BuildError {
 }
 
 /// Seed plant names, which are also the `kind` values of plant TOML files.
-pub const KNOWN_PLANTS: &[&str] = &["piezo_stage", "piezo_actuator", "arm"];
+pub const KNOWN_PLANTS: &[&str] = &[
+    "piezo_stage",
+    "piezo_actuator",
+    "arm",
+    "pendulum",
+    "multirotor",
+    "ship",
+];
 
 /// A plant description as TOML: `kind` plus the kind's parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -113,6 +128,12 @@ pub enum PlantSpec {
     PiezoActuator(piezo_actuator::PiezoActuatorParams),
     /// See [`arm::ArmParams`].
     Arm(arm::ArmParams),
+    /// See [`pendulum::PendulumParams`].
+    Pendulum(pendulum::PendulumParams),
+    /// See [`multirotor::MultirotorParams`].
+    Multirotor(multirotor::MultirotorParams),
+    /// See [`ship::ShipParams`].
+    Ship(ship::ShipParams),
 }
 
 impl PlantSpec {
@@ -124,6 +145,9 @@ impl PlantSpec {
                 piezo_actuator::PiezoActuatorParams::seed5(),
             )),
             "arm" => Ok(PlantSpec::Arm(arm::ArmParams::seed2())),
+            "pendulum" => Ok(PlantSpec::Pendulum(pendulum::PendulumParams::seed3())),
+            "multirotor" => Ok(PlantSpec::Multirotor(multirotor::MultirotorParams::seed3())),
+            "ship" => Ok(PlantSpec::Ship(ship::ShipParams::seed4())),
             other => Err(PlantFileError::Unknown(other.to_string())),
         }
     }
@@ -134,6 +158,9 @@ impl PlantSpec {
             PlantSpec::PiezoStage(_) => "piezo_stage",
             PlantSpec::PiezoActuator(_) => "piezo_actuator",
             PlantSpec::Arm(_) => "arm",
+            PlantSpec::Pendulum(_) => "pendulum",
+            PlantSpec::Multirotor(_) => "multirotor",
+            PlantSpec::Ship(_) => "ship",
         }
     }
 
@@ -141,7 +168,11 @@ impl PlantSpec {
     pub fn seed_sample_period_s(&self) -> f64 {
         match self {
             PlantSpec::PiezoStage(_) => 1.0 / 125_000.0,
-            PlantSpec::PiezoActuator(_) | PlantSpec::Arm(_) => 1e-3,
+            PlantSpec::PiezoActuator(_)
+            | PlantSpec::Arm(_)
+            | PlantSpec::Pendulum(_)
+            | PlantSpec::Multirotor(_) => 1e-3,
+            PlantSpec::Ship(_) => 1e-2,
         }
     }
 
@@ -149,7 +180,9 @@ impl PlantSpec {
     pub fn units(&self) -> (&'static str, &'static str) {
         match self {
             PlantSpec::PiezoStage(_) | PlantSpec::PiezoActuator(_) => ("V", "m"),
-            PlantSpec::Arm(_) => ("N·m", "rad"),
+            PlantSpec::Arm(_) | PlantSpec::Pendulum(_) => ("N·m", "rad"),
+            PlantSpec::Multirotor(_) => ("µs", "rad"),
+            PlantSpec::Ship(_) => ("%", "m, rad"),
         }
     }
 
@@ -159,6 +192,9 @@ impl PlantSpec {
             PlantSpec::PiezoStage(p) => &p.effects,
             PlantSpec::PiezoActuator(p) => &p.effects,
             PlantSpec::Arm(p) => &p.effects,
+            PlantSpec::Pendulum(p) => &p.effects,
+            PlantSpec::Multirotor(p) => &p.effects,
+            PlantSpec::Ship(p) => &p.effects,
         }
     }
 
@@ -168,6 +204,9 @@ impl PlantSpec {
             PlantSpec::PiezoStage(p) => &mut p.effects,
             PlantSpec::PiezoActuator(p) => &mut p.effects,
             PlantSpec::Arm(p) => &mut p.effects,
+            PlantSpec::Pendulum(p) => &mut p.effects,
+            PlantSpec::Multirotor(p) => &mut p.effects,
+            PlantSpec::Ship(p) => &mut p.effects,
         }
     }
 
@@ -194,6 +233,14 @@ impl PlantSpec {
             // The arm: geared joints with bearings, links that flex.
             (PlantSpec::Arm(_), E::CoulombFriction | E::StribeckFriction) => Some(Inside),
             (PlantSpec::Arm(_), E::Backlash | E::Resonance) => Some(Output),
+            // Pendulum and rig: a pivot bearing, a rod or beam that flexes; direct drive.
+            (
+                PlantSpec::Pendulum(_) | PlantSpec::Multirotor(_),
+                E::CoulombFriction | E::StribeckFriction,
+            ) => Some(Inside),
+            (PlantSpec::Pendulum(_) | PlantSpec::Multirotor(_), E::Resonance) => Some(Output),
+            // The hull: the interceptor's rack and pinion has play.
+            (PlantSpec::Ship(_), E::Backlash) => Some(Input),
             _ => None,
         })
     }
@@ -255,6 +302,19 @@ impl PlantSpec {
                 &output,
             ),
             PlantSpec::Arm(p) => wrap(arm::Arm::new(p.clone())?, effects, &input, &output),
+            PlantSpec::Pendulum(p) => wrap(
+                pendulum::Pendulum::new(p.clone())?,
+                effects,
+                &input,
+                &output,
+            ),
+            PlantSpec::Multirotor(p) => wrap(
+                multirotor::Multirotor::new(p.clone())?,
+                effects,
+                &input,
+                &output,
+            ),
+            PlantSpec::Ship(p) => wrap(ship::Ship::new(p.clone())?, effects, &input, &output),
         })
     }
 
@@ -278,6 +338,9 @@ impl PlantSpec {
             "piezo_stage" => PlantSpec::PiezoStage(parse(&body, path)?),
             "piezo_actuator" => PlantSpec::PiezoActuator(parse(&body, path)?),
             "arm" => PlantSpec::Arm(parse(&body, path)?),
+            "pendulum" => PlantSpec::Pendulum(parse(&body, path)?),
+            "multirotor" => PlantSpec::Multirotor(parse(&body, path)?),
+            "ship" => PlantSpec::Ship(parse(&body, path)?),
             other => return Err(PlantFileError::Unknown(other.to_string())),
         };
         spec.validate().map_err(|source| PlantFileError::Invalid {
@@ -293,9 +356,57 @@ impl PlantSpec {
             PlantSpec::PiezoStage(p) => p.validate()?,
             PlantSpec::PiezoActuator(p) => p.validate()?,
             PlantSpec::Arm(p) => p.validate()?,
+            PlantSpec::Pendulum(p) => p.validate()?,
+            PlantSpec::Multirotor(p) => p.validate()?,
+            PlantSpec::Ship(p) => p.validate()?,
         }
         Ok(self.check_effects()?)
     }
+}
+
+/// `v > 0` (and finite) for every `(field, v)`, else the first offender.
+pub(crate) fn check_positive(fields: &[(&'static str, f64)]) -> Result<(), InvalidPlant> {
+    match fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        Some(&(field, v)) => Err(InvalidPlant::new(field, v, "must be finite and > 0")),
+        None => Ok(()),
+    }
+}
+
+/// `v ≥ 0` (and finite) for every `(field, v)`, else the first offender.
+pub(crate) fn check_non_negative(fields: &[(&'static str, f64)]) -> Result<(), InvalidPlant> {
+    match fields.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+        Some(&(field, v)) => Err(InvalidPlant::new(field, v, "must be finite and ≥ 0")),
+        None => Ok(()),
+    }
+}
+
+/// `substeps` within 1..=10 000.
+pub(crate) fn check_substeps(substeps: u32) -> Result<(), InvalidPlant> {
+    if (1..=10_000).contains(&substeps) {
+        Ok(())
+    } else {
+        let v = substeps as f64;
+        Err(InvalidPlant::new("substeps", v, "must be 1..=10000"))
+    }
+}
+
+/// The friction laws of the `coulomb_friction` and `stribeck_friction` effects in `e`, with
+/// defaults sized by `level` (force unit) and `velocity` (coordinate unit per s).
+pub(crate) fn extra_friction(e: &EffectSet, level: f64, velocity: f64) -> Vec<Stribeck> {
+    let mut out = Vec::new();
+    if let Some(c) = e.coulomb_friction {
+        out.push(Stribeck::coulomb(c.level.unwrap_or(level)));
+    }
+    if let Some(s) = e.stribeck_friction {
+        let fc = s.coulomb.unwrap_or(level);
+        out.push(Stribeck {
+            coulomb: fc,
+            static_level: s.static_level.unwrap_or(1.5 * fc),
+            stribeck_velocity: s.stribeck_velocity.unwrap_or(velocity),
+            viscous: s.viscous.unwrap_or(0.0),
+        });
+    }
+    out
 }
 
 /// The top-level `kind = …` line (before any `[table]` header, which TOML requires of it).
@@ -343,7 +454,7 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        let err = PlantSpec::by_name("pendulum").unwrap_err().to_string();
+        let err = PlantSpec::by_name("crane").unwrap_err().to_string();
         assert!(err.contains("piezo_stage"), "{err}");
     }
 
@@ -352,6 +463,9 @@ mod tests {
             PlantSpec::PiezoStage(p) => toml::to_string(p),
             PlantSpec::PiezoActuator(p) => toml::to_string(p),
             PlantSpec::Arm(p) => toml::to_string(p),
+            PlantSpec::Pendulum(p) => toml::to_string(p),
+            PlantSpec::Multirotor(p) => toml::to_string(p),
+            PlantSpec::Ship(p) => toml::to_string(p),
         };
         format!("kind = \"{}\"\n{}", spec.name(), body.unwrap())
     }
@@ -379,9 +493,8 @@ mod tests {
         );
         assert!(err.contains("sliding or rolling contact"), "{err}");
         assert!(err.contains("creep"), "accepted list: {err}");
-        let text = "kind = \"arm\"\n[effects.creep]\n";
         let body = to_toml(&PlantSpec::by_name("arm").unwrap());
-        let err = PlantSpec::from_toml(&format!("{body}\n{}", &text[13..]), "arm.toml")
+        let err = PlantSpec::from_toml(&format!("{body}\n[effects.creep]\n"), "arm.toml")
             .unwrap_err()
             .to_string();
         assert!(
