@@ -3,13 +3,17 @@
 //! target are available (skipped with a note otherwise, or with `--no-qemu`).
 
 use crate::demo::{demo_plant, Trajectory, DT_S};
+use plantlab_hil::link::Link;
 use plantlab_hil::plant::piezo_stage::PiezoStage;
+use plantlab_hil::plant::PlantSpec;
 use plantlab_hil::qemu::{self, Qemu, QemuOptions};
-use plantlab_hil::runner::{RunOptions, RunStats};
+use plantlab_hil::runner::{fault_recovery_frames, run_lockstep, RunOptions, RunStats};
 use plantlab_hil::session::{FirmwareChoice, Session};
-use plantlab_hil::transport::{LinkError, Transport};
+use plantlab_hil::transport::{Corrupting, FaultLog, FaultRates, InProcess, LinkError, Transport};
 use plantlab_shared::params::PiezoStageParams;
-use plantlab_shared::{Actuate, ActuateFlags, Channels, ControllerConfig, Frame, Sensor};
+use plantlab_shared::{
+    Actuate, ActuateFlags, Channels, Configure, ControllerConfig, Frame, LinkConfig, Sensor,
+};
 use serde::Serialize;
 use std::time::{Duration, Instant};
 
@@ -165,6 +169,117 @@ fn echo_ceiling(round_trips: usize, frame: &[u8]) -> Result<f64, LinkError> {
     Ok(round_trips as f64 / start.elapsed().as_secs_f64())
 }
 
+/// Step cost of every seed plant (no effects), release build: `steps` periods at the seed's
+/// sample rate, driven by a 2 Hz sinusoid across the input range (the seed-1 identification
+/// excitation). At 125 kHz the piezo stage integrates its mechanics in one RK4 step per
+/// period (`substeps = 1`: 125 kHz is finer than the 40 kHz of its 10 kHz default).
+/// Returns `(name, ns per step, sample period s)`, the fastest of five runs of `steps/5`.
+pub fn plant_step_costs(steps: usize) -> anyhow::Result<Vec<(&'static str, f64, f64)>> {
+    let mut out = Vec::new();
+    for name in plantlab_hil::plant::KNOWN_PLANTS {
+        let mut spec = PlantSpec::by_name(name)?;
+        let dt = spec.seed_sample_period_s();
+        if let PlantSpec::PiezoStage(p) = &mut spec {
+            p.substeps = 1;
+        }
+        let mut plant = spec.build()?;
+        let (lo, hi) = plant.input_limits();
+        let period = ((0.5 / dt).round() as usize).clamp(1, steps.max(1));
+        let drive: Vec<f64> = (0..period)
+            .map(|k| {
+                let phase = std::f64::consts::TAU * k as f64 / period as f64;
+                lo + 0.5 * (hi - lo) * (1.0 - phase.cos())
+            })
+            .collect();
+        let mut u = vec![0.0; plant.inputs()];
+        let mut y = vec![0.0; plant.outputs()];
+        // The fastest of five runs: the others lost the CPU to other work for a while.
+        let chunk = (steps / 5).max(1);
+        let mut best = f64::INFINITY;
+        let mut k = 0usize;
+        for _ in 0..5 {
+            let start = Instant::now();
+            for _ in 0..chunk {
+                u.fill(drive[k % period]);
+                plant.advance(&u, dt);
+                plant.outputs_si(&mut y);
+                std::hint::black_box(&y);
+                k += 1;
+            }
+            best = best.min(start.elapsed().as_secs_f64() * 1e9 / chunk as f64);
+        }
+        out.push((*name, best, dt));
+    }
+    Ok(out)
+}
+
+/// What a fault-injection run gave.
+#[derive(Debug, Clone)]
+pub struct FaultRun {
+    /// The run's statistics.
+    pub stats: RunStats,
+    /// Which periods were answered.
+    pub answered: Vec<bool>,
+    /// What was injected.
+    pub log: FaultLog,
+    /// Bad frames the firmware counted (read over a clean link after the run).
+    pub firmware_bad_frames: u64,
+    /// Bad frames the host counted.
+    pub host_bad_frames: u64,
+    /// [`fault_recovery_frames`] of the run.
+    pub recovery_frames: u64,
+}
+
+/// `steps` periods of the seed-1 stage (sinusoid, FF + PI) on the in-process firmware with
+/// `rates` injected both ways (from stream `seed`); the counts are read afterwards with the
+/// faults switched off, so that every injected fault can be matched with its detection.
+pub fn fault_injection_run(rates: FaultRates, steps: usize, seed: u64) -> anyhow::Result<FaultRun> {
+    let mut link = Link::new(Corrupting::with_faults(
+        InProcess::new(),
+        rates,
+        rates,
+        seed,
+    ));
+    link.transport_mut().quiet_sends = 2;
+    link.handshake(Duration::from_secs(1))?;
+    let cfg = Configure {
+        link: LinkConfig {
+            timeout_ms: 60_000,
+            max_consecutive_bad_frames: 100,
+        },
+        controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
+    };
+    link.configure(&cfg, Duration::from_secs(1))?;
+    let mut plant = PiezoStage::new(demo_plant(false))?;
+    let opts = RunOptions {
+        dt_s: DT_S,
+        steps,
+        seed,
+        response_timeout: Duration::ZERO,
+    };
+    let period = Trajectory::Sine.duration_s();
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t % period, r);
+    let mut answered = Vec::with_capacity(steps);
+    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |s| {
+        answered.push(s.answered)
+    })?;
+    let t = link.transport_mut();
+    (t.rate, t.sent, t.received) = (0.0, FaultRates::default(), FaultRates::default());
+    let log = t.log();
+    let firmware = link
+        .request_status(Duration::from_millis(200))?
+        .ok_or_else(|| anyhow::anyhow!("no firmware status after the fault run"))?;
+    let recovery_frames = fault_recovery_frames(&answered, &log.seqs);
+    Ok(FaultRun {
+        host_bad_frames: u64::from(link.counters.bad_frames()),
+        firmware_bad_frames: u64::from(firmware.counters.bad_frames()),
+        stats,
+        answered,
+        log,
+        recovery_frames,
+    })
+}
+
 /// Run the benchmarks; `note` receives progress and skip notices.
 pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Result<Vec<Figure>> {
     let (sensor, actuate) = piezo_wire_frames();
@@ -187,6 +302,46 @@ pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Res
         "firmware_host_step_ns",
         inproc.median_cost() as f64,
         "ns (median, in-process law step)",
+    ));
+
+    note(&format!(
+        "plant step costs, {} steps each …",
+        opts.inproc_steps
+    ));
+    for (name, ns, dt) in plant_step_costs(opts.inproc_steps)? {
+        figures.push(Figure::new(
+            &format!("plant_{name}_ns_per_step"),
+            ns.round(),
+            &format!("ns (at {:.0} Hz)", 1.0 / dt),
+        ));
+        figures.push(Figure::new(
+            &format!("plant_{name}_x_realtime"),
+            (dt * 1e9 / ns.max(1e-3)).round(),
+            "× real time",
+        ));
+    }
+
+    let fault_steps = (opts.inproc_steps / 50).max(1000);
+    note(&format!(
+        "fault injection (1 % drops + 1 % corruption each way), {fault_steps} steps …"
+    ));
+    let rates = FaultRates {
+        drop: 0.01,
+        corrupt: 0.01,
+        ..FaultRates::default()
+    };
+    let faults = fault_injection_run(rates, fault_steps, 1)?;
+    let injected = faults.log.to_firmware.corrupted + faults.log.from_firmware.corrupted;
+    let detected = faults.firmware_bad_frames + faults.host_bad_frames;
+    figures.push(Figure::new(
+        "hil_fault_recovery_frames",
+        faults.recovery_frames as f64,
+        "frames",
+    ));
+    figures.push(Figure::new(
+        "hil_fault_bad_frames_detected_percent",
+        (100.0 * detected as f64 / injected.max(1) as f64).round(),
+        "%",
     ));
 
     if opts.no_qemu {

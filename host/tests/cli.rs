@@ -43,11 +43,21 @@ fn unknown_command_is_bad_input() {
 fn bench_prints_one_figure_per_line() {
     let (code, stdout, err) = plantlab(&["bench", "--no-qemu", "--inproc-steps", "2000"]);
     assert_eq!(code, 0, "{err}");
-    for name in [
+    let plants = plantlab_hil::plant::KNOWN_PLANTS
+        .iter()
+        .map(|p| format!("plant_{p}_ns_per_step"));
+    let names: Vec<String> = [
         "frame_sensor_bytes",
         "frame_actuate_bytes",
         "hil_inproc_steps_per_s",
-    ] {
+        "hil_fault_recovery_frames",
+        "hil_fault_bad_frames_detected_percent",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain(plants)
+    .collect();
+    for name in &names {
         let line = stdout
             .lines()
             .find(|l| l.starts_with(name))

@@ -7,6 +7,7 @@ use plantlab_hil::plant::PlantSpec;
 use plantlab_hil::runner::{fault_recovery_frames, run_lockstep, RunOptions, RunStats, Sample};
 use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_hil::transport::{Corrupting, FaultLog, FaultRates, InProcess, LinkError, Transport};
+use plantlab_host::bench;
 use plantlab_host::demo::{self, Case, DemoOptions, Trajectory};
 use plantlab_shared::params::PiezoStageParams;
 use plantlab_shared::{Configure, ControllerConfig, Frame, Hello, LinkConfig, MAX_FRAME_LEN};
@@ -153,44 +154,16 @@ fn corrupted_frames_are_counted_and_the_run_completes() {
     assert_eq!(stats.answered + stats.timeouts, 5000);
 }
 
-/// Run `steps` periods of the piezo stage through in-process faults `rates` (both directions);
-/// returns the statistics, who answered, what was injected, and the firmware's and host's
-/// bad-frame totals (read over a clean link afterwards).
+/// [`bench::fault_injection_run`] with `rates` both ways, unpacked.
 fn faulty_run(rates: FaultRates, steps: usize) -> (RunStats, Vec<bool>, FaultLog, u64, u64) {
-    let mut link = Link::new(Corrupting::with_faults(InProcess::new(), rates, rates, 11));
-    link.transport_mut().quiet_sends = 2;
-    link.handshake(Duration::from_secs(1)).unwrap();
-    let cfg = Configure {
-        link: LinkConfig {
-            timeout_ms: 60_000,
-            max_consecutive_bad_frames: 100,
-        },
-        controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
-    };
-    link.configure(&cfg, Duration::from_secs(1)).unwrap();
-    let mut plant = PiezoStage::new(demo::demo_plant(false)).unwrap();
-    let opts = RunOptions {
-        dt_s: demo::DT_S,
-        steps,
-        seed: 1,
-        response_timeout: Duration::ZERO,
-    };
-    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t % 0.32, r);
-    let mut answered = Vec::new();
-    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |s| {
-        answered.push(s.answered)
-    })
-    .unwrap();
-    let t = link.transport_mut();
-    (t.rate, t.sent, t.received) = (0.0, FaultRates::default(), FaultRates::default());
-    let log = t.log();
-    let fw = link
-        .request_status(Duration::ZERO)
-        .unwrap()
-        .expect("firmware status over the clean link")
-        .counters;
-    let host_bad = u64::from(link.counters.bad_frames());
-    (stats, answered, log, u64::from(fw.bad_frames()), host_bad)
+    let r = bench::fault_injection_run(rates, steps, 11).unwrap();
+    (
+        r.stats,
+        r.answered,
+        r.log,
+        r.firmware_bad_frames,
+        r.host_bad_frames,
+    )
 }
 
 #[test]

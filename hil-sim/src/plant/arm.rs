@@ -60,8 +60,9 @@ pub struct ArmParams {
 }
 
 impl ArmParams {
-    /// The lab arm described in the module docs, with the seed's LuGre friction, 4 RK4
-    /// sub-steps at the 1 kHz control rate.
+    /// The lab arm described in the module docs, with the seed's LuGre friction, 2 RK4
+    /// sub-steps at the 1 kHz control rate (the bristle dynamics, the stiffest part, stay
+    /// well inside RK4's stability region below 20 rad/s).
     pub fn seed2() -> Self {
         Self {
             link_length_m: [0.2, 0.2],
@@ -78,7 +79,7 @@ impl ArmParams {
                 lsb: core::f64::consts::TAU / 270_336.0,
                 noise_rms: 0.0,
             },
-            substeps: 4,
+            substeps: 2,
             effects: EffectSet::default(),
         }
     }
@@ -272,10 +273,20 @@ impl Arm {
 
     fn derivative(&self, x: &State, tau: [f64; 2]) -> State {
         let [t1, t2, w1, w2, z1, z2] = *x;
-        let h = self.inertia(t2);
-        let s2 = self.k.a3 * t2.sin();
+        let (sin2, cos2) = t2.sin_cos();
+        let k = &self.k;
+        let h = [
+            k.a1 + k.a2 + 2.0 * k.a3 * cos2 + k.j[0],
+            k.a2 + k.a3 * cos2,
+            k.a2 + k.j[1],
+        ];
+        let s2 = k.a3 * sin2;
         let coriolis = [-s2 * w2 * (2.0 * w1 + w2), s2 * w1 * w1];
-        let gravity = self.gravity_torque([t1, t2]);
+        let gravity = if k.b1 == 0.0 && k.b2 == 0.0 {
+            [0.0; 2]
+        } else {
+            self.gravity_torque([t1, t2])
+        };
         let mut dz = [0.0; 2];
         let mut rhs = [0.0; 2];
         for (i, (w, z)) in [(w1, z1), (w2, z2)].into_iter().enumerate() {

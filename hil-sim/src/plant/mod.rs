@@ -286,7 +286,12 @@ impl PlantSpec {
             input: &[EffectKind],
             output: &[EffectKind],
         ) -> Box<dyn Plant + Send> {
-            Box::new(Effected::new(plant, effects, input, output))
+            let signal_level = !input.is_empty() || !output.is_empty();
+            if signal_level || effects.sensor_noise.is_some() {
+                Box::new(Effected::new(plant, effects, input, output))
+            } else {
+                Box::new(plant)
+            }
         }
         Ok(match self {
             PlantSpec::PiezoStage(p) => wrap(
