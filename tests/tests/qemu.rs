@@ -2,8 +2,9 @@
 //! `cargo xtask test` runs them).
 
 use plantlab_hil::plant::piezo_stage::PiezoStage;
-use plantlab_hil::runner::{RunOptions, Sample};
+use plantlab_hil::runner::{fault_recovery_frames, RunOptions, Sample};
 use plantlab_hil::session::{FirmwareChoice, Session};
+use plantlab_hil::transport::FaultRates;
 use plantlab_host::demo::{self, Trajectory};
 use plantlab_shared::params::PiezoStageParams;
 use plantlab_shared::{ActuateFlags, Configure, ControllerConfig, Frame, LinkConfig, Sensor};
@@ -96,4 +97,56 @@ fn qemu_firmware_enters_failsafe_on_silence_and_leaves_it_when_the_link_returns(
             None => panic!("no Actuate after the link returned"),
         }
     }
+}
+
+#[test]
+#[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
+fn qemu_counts_every_injected_bad_frame_and_recovers_within_one_frame() {
+    let rates = FaultRates {
+        drop: 0.01,
+        corrupt: 0.01,
+        ..FaultRates::default()
+    };
+    let choice = FirmwareChoice::Qemu { elf: None };
+    let (mut session, log) = Session::open_with_faults(&choice, rates, rates, 21).unwrap();
+    let mut plant = PiezoStage::new(demo::demo_plant(false)).unwrap();
+    let controller = ControllerConfig::PiezoStage(PiezoStageParams::seed1(true));
+    let opts = RunOptions {
+        dt_s: demo::DT_S,
+        steps: 600,
+        seed: 5,
+        response_timeout: Duration::from_millis(100),
+    };
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t, r);
+    let mut answered = Vec::new();
+    let stats = session
+        .run(&controller, &mut plant, &reference, &opts, |s| {
+            answered.push(s.answered)
+        })
+        .unwrap();
+    assert_eq!(stats.steps, 600, "no hang");
+    // The status request itself may be hit: ask until one comes back.
+    let link = session.link_mut();
+    let fw = (0..20)
+        .find_map(|_| link.request_status(Duration::from_millis(300)).unwrap())
+        .expect("firmware status")
+        .counters;
+    let host_bad = u64::from(link.counters.bad_frames());
+    let log = log.lock().unwrap().clone();
+    assert!(
+        log.to_firmware.corrupted + log.from_firmware.corrupted > 4,
+        "{log:?}"
+    );
+    assert_eq!(
+        u64::from(fw.bad_frames()),
+        log.to_firmware.corrupted,
+        "{log:?}"
+    );
+    assert_eq!(host_bad, log.from_firmware.corrupted, "{log:?}");
+    assert_eq!(
+        fault_recovery_frames(&answered, &log.seqs),
+        1,
+        "{}",
+        stats.summary()
+    );
 }
