@@ -4,7 +4,9 @@ use plantlab_hil::effects::EffectSet;
 use plantlab_hil::link::Link;
 use plantlab_hil::plant::piezo_stage::PiezoStage;
 use plantlab_hil::plant::PlantSpec;
-use plantlab_hil::runner::{fault_recovery_frames, run_lockstep, RunOptions, RunStats, Sample};
+use plantlab_hil::runner::{
+    fault_recovery_frames, run_lockstep, Pacing, RunOptions, RunStats, Sample,
+};
 use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_hil::transport::{Corrupting, FaultLog, FaultRates, InProcess, LinkError, Transport};
 use plantlab_host::bench;
@@ -350,4 +352,43 @@ fn same_seed_same_run_with_noise_and_effects() {
     let (a, b, c) = (run(4), run(4), run(5));
     assert!(a.iter().map(key).eq(b.iter().map(key)));
     assert!(!a.iter().map(key).eq(c.iter().map(key)));
+}
+
+#[test]
+fn realtime_pacing_keeps_to_wall_time_and_reports_rate_and_jitter() {
+    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
+    let mut plant = PlantSpec::by_name("pendulum").unwrap().build().unwrap();
+    let opts = RunOptions {
+        dt_s: 1e-3,
+        steps: 150,
+        seed: 1,
+        response_timeout: Duration::ZERO,
+    };
+    let stats = session
+        .run_paced(
+            &ControllerConfig::Off,
+            plant.as_mut(),
+            &|_, r: &mut [f64]| r.fill(0.0),
+            &opts,
+            Pacing::Realtime,
+            |_| {},
+        )
+        .unwrap();
+    // The last period starts at 149 ms: the run cannot have been faster.
+    assert!(stats.wall_s >= 0.149, "{}", stats.wall_s);
+    let pacing = stats.pacing.expect("a paced run reports its pacing");
+    assert!(pacing.achieved_hz <= 1000.0 * 150.0 / 149.0, "{pacing:?}");
+    assert!(pacing.jitter_max_s >= pacing.jitter_rms_s && pacing.jitter_rms_s >= 0.0);
+    assert!(stats.summary().contains("realtime_hz="));
+    // Unpaced, the same run reports no pacing.
+    let stats = session
+        .run(
+            &ControllerConfig::Off,
+            plant.as_mut(),
+            &|_, r: &mut [f64]| r.fill(0.0),
+            &opts,
+            |_| {},
+        )
+        .unwrap();
+    assert!(stats.pacing.is_none());
 }
