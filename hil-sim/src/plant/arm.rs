@@ -19,7 +19,8 @@
 //! (θ1, θ2, θ1', θ2', z1, z2).
 
 use super::integrate::rk4_step;
-use super::{extra_friction, InvalidPlant, Plant};
+use super::{check_non_negative, check_positive, check_substeps, extra_friction, held_input};
+use super::{InvalidPlant, Plant};
 use crate::effects::friction::{LuGreParams, Stribeck};
 use crate::effects::{EffectSet, ParameterMismatch};
 use crate::sensor::SensorModel;
@@ -86,7 +87,7 @@ impl ArmParams {
 
     /// Check ranges; the first offending field is named.
     pub fn validate(&self) -> Result<(), InvalidPlant> {
-        let positive = [
+        check_positive(&[
             ("link_length_m[0]", self.link_length_m[0]),
             ("link_length_m[1]", self.link_length_m[1]),
             ("link_mass_kg[0]", self.link_mass_kg[0]),
@@ -94,13 +95,8 @@ impl ArmParams {
             ("torque_limit_n_m", self.torque_limit_n_m),
             ("dac_lsb_n_m", self.dac_lsb_n_m),
             ("sensor.lsb", self.sensor.lsb),
-        ];
-        for (field, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidPlant::new(field, v, "must be finite and > 0"));
-            }
-        }
-        let non_negative = [
+        ])?;
+        check_non_negative(&[
             ("com_m[0]", self.com_m[0]),
             ("com_m[1]", self.com_m[1]),
             ("link_inertia_kg_m2[0]", self.link_inertia_kg_m2[0]),
@@ -109,12 +105,7 @@ impl ArmParams {
             ("rotor_inertia_kg_m2[1]", self.rotor_inertia_kg_m2[1]),
             ("payload_kg", self.payload_kg),
             ("sensor.noise_rms", self.sensor.noise_rms),
-        ];
-        for (field, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(InvalidPlant::new(field, v, "must be finite and ≥ 0"));
-            }
-        }
+        ])?;
         if !self.gravity_m_per_s2.is_finite() {
             let v = self.gravity_m_per_s2;
             return Err(InvalidPlant::new("gravity_m_per_s2", v, "must be finite"));
@@ -145,11 +136,7 @@ impl ArmParams {
                 ));
             }
         }
-        if !(1..=10_000).contains(&self.substeps) {
-            let v = self.substeps as f64;
-            return Err(InvalidPlant::new("substeps", v, "must be 1..=10000"));
-        }
-        Ok(())
+        check_substeps(self.substeps)
     }
 
     /// The arm as the machine is when `m` says how it differs: masses and inertias scaled,
@@ -341,13 +328,10 @@ impl Plant for Arm {
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
         let lim = self.p.torque_limit_n_m;
-        let drive = |i: usize| {
-            u.get(i)
-                .copied()
-                .filter(|v| v.is_finite())
-                .map_or(0.0, |v| v.clamp(-lim, lim))
-        };
-        let tau = [drive(0), drive(1)];
+        let tau = [
+            held_input(u, 0, -lim, lim, 0.0),
+            held_input(u, 1, -lim, lim, 0.0),
+        ];
         let h = dt_s / self.p.substeps as f64;
         let mut x = self.x;
         for _ in 0..self.p.substeps {

@@ -385,6 +385,14 @@ pub(crate) fn check_non_negative(fields: &[(&'static str, f64)]) -> Result<(), I
     }
 }
 
+/// Drive `i` of `u` clamped to `[lo, hi]`; `fallback` when missing or not finite.
+pub(crate) fn held_input(u: &[f64], i: usize, lo: f64, hi: f64, fallback: f64) -> f64 {
+    u.get(i)
+        .copied()
+        .filter(|v| v.is_finite())
+        .map_or(fallback, |v| v.clamp(lo, hi))
+}
+
 /// `substeps` within 1..=10 000.
 pub(crate) fn check_substeps(substeps: u32) -> Result<(), InvalidPlant> {
     if (1..=10_000).contains(&substeps) {
@@ -506,6 +514,41 @@ mod tests {
             err.starts_with("arm.toml: effect `creep` does not apply"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn bad_parameters_of_every_plant_are_named_with_the_file() {
+        let cases = [
+            (
+                "arm",
+                "link_length_m = [0.2, 0.2]",
+                "link_length_m = [-0.2, 0.2]",
+                "link_length_m[0]",
+            ),
+            ("pendulum", "mass_kg = 0.1", "mass_kg = 0.0", "mass_kg"),
+            (
+                "multirotor",
+                "pwm_max_us = 2000.0",
+                "pwm_max_us = 900.0",
+                "pwm_max_us",
+            ),
+            ("ship", "coupling = 0.2", "coupling = 1.5", "coupling"),
+            (
+                "piezo_actuator",
+                "load_kg = 0.0",
+                "load_kg = -1.0",
+                "load_kg",
+            ),
+        ];
+        for (name, good, bad, field) in cases {
+            let text = to_toml(&PlantSpec::by_name(name).unwrap());
+            assert!(text.contains(good), "{name}: {text}");
+            let err = PlantSpec::from_toml(&text.replace(good, bad), "p.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(err.starts_with("p.toml: plant parameter"), "{err}");
+            assert!(err.contains(&format!("`{field}`")), "{err}");
+        }
     }
 
     #[test]

@@ -7,7 +7,7 @@
 //! only the difference of the two thrusts acts), a 16 384-count pivot encoder, 1 kHz control.
 
 use super::integrate::rk4_step;
-use super::{check_non_negative, check_positive, check_substeps, extra_friction};
+use super::{check_non_negative, check_positive, check_substeps, extra_friction, held_input};
 use super::{InvalidPlant, Plant};
 use crate::effects::friction::Stribeck;
 use crate::effects::{EffectSet, ParameterMismatch};
@@ -177,12 +177,7 @@ impl Plant for Multirotor {
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
         let (lo, hi) = self.input_limits();
-        let pwm = |i: usize| {
-            u.get(i)
-                .copied()
-                .filter(|v| v.is_finite())
-                .map_or(lo, |v| v.clamp(lo, hi))
-        };
+        let pwm = |i: usize| held_input(u, i, lo, hi, lo);
         let target = [self.p.thrust_n(pwm(0)), self.p.thrust_n(pwm(1))];
         let (j, l, tau, b) = (
             self.p.inertia_kg_m2,

@@ -6,7 +6,7 @@
 //! steps per period. A payload adds to the point mass.
 
 use super::integrate::rk4_step;
-use super::{check_non_negative, check_positive, check_substeps, extra_friction};
+use super::{check_non_negative, check_positive, check_substeps, extra_friction, held_input};
 use super::{InvalidPlant, Plant};
 use crate::effects::friction::Stribeck;
 use crate::effects::{EffectSet, ParameterMismatch};
@@ -151,11 +151,7 @@ impl Plant for Pendulum {
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
         let lim = self.p.torque_limit_n_m;
-        let tau = u
-            .first()
-            .copied()
-            .filter(|v| v.is_finite())
-            .map_or(0.0, |v| v.clamp(-lim, lim));
+        let tau = held_input(u, 0, -lim, lim, 0.0);
         let (m, l, g, b) = (
             self.p.mass_kg,
             self.p.length_m,

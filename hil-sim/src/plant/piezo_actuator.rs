@@ -13,6 +13,7 @@
 //! falls with the load as the seed's table (683.0/671.4/665.7/660.3/654.6 µm at 0…200 g),
 //! `ρ(load)` interpolated linearly in it. Mechanics by RK4 with `substeps` steps per period.
 
+use super::{check_non_negative, check_positive, check_substeps, held_input};
 use super::{InvalidPlant, Plant};
 use crate::effects::mode::Mode;
 use crate::effects::play::PrandtlIshlinskii;
@@ -84,30 +85,20 @@ impl PiezoActuatorParams {
 
     /// Check ranges; the first offending field is named.
     pub fn validate(&self) -> Result<(), InvalidPlant> {
-        let positive = [
+        check_positive(&[
             ("a0_per_s2", self.a0_per_s2),
             ("a1_per_s", self.a1_per_s),
             ("stroke_m", self.stroke_m),
             ("u_max_v", self.u_max_v),
             ("dac_lsb_v", self.dac_lsb_v),
             ("sensor.lsb", self.sensor.lsb),
-        ];
-        for (field, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidPlant::new(field, v, "must be finite and > 0"));
-            }
-        }
-        let non_negative = [
+        ])?;
+        check_non_negative(&[
             ("hysteresis_width_v", self.hysteresis_width_v),
             ("asymmetry", self.asymmetry),
             ("load_kg", self.load_kg),
             ("sensor.noise_rms", self.sensor.noise_rms),
-        ];
-        for (field, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(InvalidPlant::new(field, v, "must be finite and ≥ 0"));
-            }
-        }
+        ])?;
         let n = self.hysteresis_operators;
         if !(1..=64).contains(&n) {
             return Err(InvalidPlant::new(
@@ -116,10 +107,7 @@ impl PiezoActuatorParams {
                 "must be 1..=64",
             ));
         }
-        if !(1..=10_000).contains(&self.substeps) {
-            let v = self.substeps as f64;
-            return Err(InvalidPlant::new("substeps", v, "must be 1..=10000"));
-        }
+        check_substeps(self.substeps)?;
         let (loads, disp) = (&self.load_table_kg, &self.load_table_displacement_m);
         if loads.len() != disp.len() || loads.is_empty() {
             let v = disp.len() as f64;
@@ -247,8 +235,7 @@ impl Plant for PiezoActuator {
     }
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
-        let u = u.first().copied().filter(|v| v.is_finite()).unwrap_or(0.0);
-        let u = u.clamp(0.0, self.p.u_max_v);
+        let u = held_input(u, 0, 0.0, self.p.u_max_v, 0.0);
         let h = self.hysteresis.update(u, 1.0);
         self.q = self.gain_m_per_v * (h + self.p.asymmetry * h * h / self.p.u_max_v);
         self.mode.advance(self.q, dt_s, self.p.substeps);

@@ -18,7 +18,8 @@
 //! (off by default) add a regular sinusoid to the target heave and pitch.
 
 use super::integrate::rk4_step;
-use super::{check_non_negative, check_positive, check_substeps, InvalidPlant, Plant};
+use super::Plant;
+use super::{check_non_negative, check_positive, check_substeps, held_input, InvalidPlant};
 use crate::effects::{EffectSet, ParameterMismatch};
 use crate::sensor::SensorModel;
 use serde::{Deserialize, Serialize};
@@ -275,11 +276,7 @@ impl Plant for Ship {
     }
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
-        let cmd = u
-            .first()
-            .copied()
-            .filter(|v| v.is_finite())
-            .map_or(0.0, |v| v.clamp(0.0, 100.0));
+        let cmd = held_input(u, 0, 0.0, 100.0, 0.0);
         let step = self.p.servo_rate_pct_per_s * dt_s;
         self.stroke_pct += (cmd - self.stroke_pct).clamp(-step, step);
         let [zs, ts] = self.p.static_map(self.stroke_pct);
