@@ -23,12 +23,12 @@ pub enum HilInputError {
     #[error(transparent)]
     Plant(#[from] PlantFileError),
     /// The plant with its effects.
-    #[error("plant `{plant}`: {source}")]
+    #[error("plant `{plant}`: {error}")]
     Build {
         /// Plant name.
         plant: &'static str,
-        /// What is wrong.
-        source: BuildError,
+        /// What is wrong (in the message, not chained, so that it is said once).
+        error: BuildError,
     },
     /// An `--effect` argument.
     #[error(transparent)]
@@ -46,12 +46,12 @@ pub enum HilInputError {
         message: String,
     },
     /// A file that cannot be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}: {error}")]
     Read {
         /// The file.
         path: String,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message, not chained).
+        error: std::io::Error,
     },
     /// Any other bad option: which, and what is wrong.
     #[error("{option}: {message}")]
@@ -232,9 +232,9 @@ pub fn parse_faults(text: &str) -> Result<FaultRates, HilInputError> {
 pub fn load_plant(arg: &str) -> Result<PlantSpec, HilInputError> {
     let path = Path::new(arg);
     if path.extension().is_some_and(|e| e == "toml") || path.is_file() {
-        let text = std::fs::read_to_string(path).map_err(|source| HilInputError::Read {
+        let text = std::fs::read_to_string(path).map_err(|error| HilInputError::Read {
             path: arg.to_string(),
-            source,
+            error,
         })?;
         Ok(PlantSpec::from_toml(&text, arg)?)
     } else {
@@ -245,9 +245,9 @@ pub fn load_plant(arg: &str) -> Result<PlantSpec, HilInputError> {
 /// A controller TOML file (see the module docs).
 pub fn load_controller(path: &Path) -> Result<ControllerConfig, HilInputError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| HilInputError::Read {
+    let text = std::fs::read_to_string(path).map_err(|error| HilInputError::Read {
         path: shown.clone(),
-        source,
+        error,
     })?;
     toml::from_str(&text).map_err(|e| {
         let (line, column) = e
@@ -321,9 +321,9 @@ pub fn prepare(
     for arg in &opts.effects {
         spec.effects_mut().merge(EffectSet::parse_arg(arg)?);
     }
-    let plant = spec.build().map_err(|source| HilInputError::Build {
+    let plant = spec.build().map_err(|error| HilInputError::Build {
         plant: spec.name(),
-        source,
+        error,
     })?;
     let controller = load_controller(&opts.controller)?;
     let dt_s = match (opts.dt_s, controller_dt(&controller)) {

@@ -89,12 +89,12 @@ pub enum PlantFileError {
     #[error("unknown plant `{0}`: known plants are {known}", known = KNOWN_PLANTS.join(", "))]
     Unknown(String),
     /// A parameter out of range, or an effect the plant refuses.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Invalid {
         /// The file.
         path: String,
-        /// Which parameter.
-        source: BuildError,
+        /// What is wrong (shown in the message, not chained, so that it is said once).
+        error: BuildError,
     },
 }
 
@@ -348,9 +348,9 @@ impl PlantSpec {
             "ship" => PlantSpec::Ship(parse(&body, path)?),
             other => return Err(PlantFileError::Unknown(other.to_string())),
         };
-        spec.validate().map_err(|source| PlantFileError::Invalid {
+        spec.validate().map_err(|error| PlantFileError::Invalid {
             path: path.to_string(),
-            source,
+            error,
         })?;
         Ok(spec)
     }
