@@ -82,6 +82,13 @@ pub enum Reference {
         /// Level before and under the step; default a quarter of the output span.
         offset: Option<f64>,
     },
+    /// `offset + slope·t` (the seed-1 Y ramp).
+    Ramp {
+        /// Slope, in the output's unit per s; default a quarter of the output span per s.
+        slope_per_s: Option<f64>,
+        /// Start; default 0.
+        offset: Option<f64>,
+    },
     /// `offset + amplitude·sin(2π·f·t − i·π/2)` on channel `i` (two channels trace a circle).
     Sine {
         /// Amplitude; default a quarter of the output span.
@@ -94,7 +101,8 @@ pub enum Reference {
 }
 
 impl Reference {
-    /// Parse `none`, `step[:amplitude=A,offset=O]`, `sine[:amplitude=A,offset=O,frequency_hz=F]`.
+    /// Parse `none`, `step[:amplitude=A,offset=O]`, `ramp[:slope_per_s=S,offset=O]`,
+    /// `sine[:amplitude=A,offset=O,frequency_hz=F]`.
     pub fn parse(text: &str) -> Result<Self, HilInputError> {
         let (kind, params) = text.split_once(':').unwrap_or((text, ""));
         let mut values = std::collections::BTreeMap::new();
@@ -113,11 +121,12 @@ impl Reference {
         let allowed: &[&str] = match kind {
             "none" => &[],
             "step" => &["amplitude", "offset"],
+            "ramp" => &["slope_per_s", "offset"],
             "sine" => &["amplitude", "offset", "frequency_hz"],
             other => {
                 return Err(bad(
                     "--reference",
-                    format!("unknown reference `{other}`: use none, step or sine"),
+                    format!("unknown reference `{other}`: use none, step, ramp or sine"),
                 ))
             }
         };
@@ -137,6 +146,10 @@ impl Reference {
                 amplitude: get("amplitude"),
                 offset: get("offset"),
             },
+            "ramp" => Reference::Ramp {
+                slope_per_s: get("slope_per_s"),
+                offset: get("offset"),
+            },
             _ => Reference::Sine {
                 amplitude: get("amplitude"),
                 offset: get("offset"),
@@ -153,6 +166,10 @@ impl Reference {
             Reference::Step { amplitude, offset } => {
                 offset.unwrap_or(quarter) + amplitude.unwrap_or(quarter)
             }
+            Reference::Ramp {
+                slope_per_s,
+                offset,
+            } => offset.unwrap_or(0.0) + slope_per_s.unwrap_or(quarter) * t,
             Reference::Sine {
                 amplitude,
                 offset,
@@ -179,6 +196,15 @@ impl std::fmt::Display for Reference {
                     opt(offset)
                 )
             }
+            Reference::Ramp {
+                slope_per_s,
+                offset,
+            } => write!(
+                f,
+                "ramp(slope_per_s={}, offset={})",
+                opt(slope_per_s),
+                opt(offset)
+            ),
             Reference::Sine {
                 amplitude,
                 offset,
@@ -439,7 +465,7 @@ mod tests {
             "second channel a quarter behind"
         );
         for (bad, says) in [
-            ("ramp", "unknown reference `ramp`"),
+            ("zigzag", "unknown reference `zigzag`"),
             ("step:height=1", "no parameter `height`"),
             ("sine:amplitude=x", "not a number"),
         ] {

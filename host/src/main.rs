@@ -73,8 +73,9 @@ enum Command {
         /// Control period, in s (default: the controller's, else the plant's seed rate).
         #[arg(long)]
         dt: Option<f64>,
-        /// Reference on every output: none, step[:amplitude=A,offset=O] or
-        /// sine[:amplitude=A,offset=O,frequency_hz=F] (channel i lags i·90°).
+        /// Reference on every output: none, step[:amplitude=A,offset=O],
+        /// ramp[:slope_per_s=S,offset=O] or sine[:amplitude=A,offset=O,frequency_hz=F]
+        /// (channel i lags i·90°: two channels trace a circle).
         #[arg(long, default_value = "step")]
         reference: String,
         /// Seed of the sensor noise and the injected faults.
