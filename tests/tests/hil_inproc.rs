@@ -392,3 +392,63 @@ fn realtime_pacing_keeps_to_wall_time_and_reports_rate_and_jitter() {
         .unwrap();
     assert!(stats.pacing.is_none());
 }
+
+#[test]
+fn silent_link_puts_the_firmware_in_failsafe_within_its_timeout_and_it_leaves_when_frames_return() {
+    let mut link = Link::new(Corrupting::with_faults(
+        InProcess::new(),
+        FaultRates::default(),
+        FaultRates::default(),
+        1,
+    ));
+    link.handshake(Duration::from_secs(1)).unwrap();
+    let cfg = Configure {
+        link: LinkConfig {
+            timeout_ms: 50,
+            max_consecutive_bad_frames: 8,
+        },
+        controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
+    };
+    link.configure(&cfg, Duration::from_secs(1)).unwrap();
+    let mut plant = PiezoStage::new(demo::demo_plant(false)).unwrap();
+    let opts = RunOptions {
+        dt_s: demo::DT_S,
+        steps: 100,
+        seed: 1,
+        response_timeout: Duration::ZERO,
+    };
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Step.reference(t, r);
+    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |_| {}).unwrap();
+    assert_eq!((stats.answered, stats.failsafe_steps), (100, 0));
+    // Silence: every frame to the firmware is lost from now on.
+    link.transport_mut().sent.drop = 1.0;
+    let silent_since = Instant::now();
+    let status = loop {
+        match link.recv(Instant::now()).unwrap() {
+            Some(Frame::Status(s)) => break s,
+            _ if silent_since.elapsed() > Duration::from_secs(5) => panic!("no failsafe"),
+            _ => std::thread::sleep(Duration::from_millis(1)),
+        }
+    };
+    let waited = silent_since.elapsed();
+    assert!(
+        status.failsafe && status.counters.timeouts == 1,
+        "{status:?}"
+    );
+    assert!(
+        waited >= Duration::from_millis(50) && waited < Duration::from_millis(300),
+        "failsafe after {waited:?} of silence, timeout 50 ms"
+    );
+    // The link returns: the next period is answered normally.
+    link.transport_mut().sent.drop = 0.0;
+    let mut flags = Vec::new();
+    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |s| {
+        flags.push(s.flags)
+    })
+    .unwrap();
+    assert_eq!(stats.answered, 100, "{}", stats.summary());
+    assert_eq!(
+        stats.failsafe_steps, 0,
+        "left failsafe at the first Sensor: {flags:?}"
+    );
+}
