@@ -574,6 +574,10 @@ impl EffectSet {
                 check(name, "rate_s", h.rate_s, |v| v >= 0.0, NON_NEGATIVE)?;
             }
         }
+        if let Some(rate) = self.hysteresis.and_then(|h| h.rate_s) {
+            let reason = "belongs to rate_dependent_hysteresis";
+            check("hysteresis", "rate_s", Some(rate), |_| false, reason)?;
+        }
         if let Some(c) = &self.creep {
             check(
                 "creep",
@@ -678,6 +682,22 @@ impl EffectSet {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn any_text_parses_or_is_refused_without_panicking(arg in ".{0,40}") {
+            let _ = EffectSet::parse_arg(&arg);
+        }
+
+        #[test]
+        fn parameters_round_trip_through_the_command_line(d in 0.0f64..1.0, w in 0.0f64..10.0) {
+            let s = EffectSet::parse_arg(&format!("delay:delay_s={d}")).unwrap();
+            prop_assert_eq!(s.delay.and_then(|x| x.delay_s), Some(d));
+            let s = EffectSet::parse_arg(&format!("dead_zone: width = {w} , center=-1")).unwrap();
+            prop_assert_eq!(s.dead_zone, Some(DeadZone { width: Some(w), center: Some(-1.0) }));
+        }
+    }
 
     #[test]
     fn command_line_effects_parse_with_their_parameters() {
@@ -698,6 +718,10 @@ mod tests {
             ("delay:delay_s", "not key=value"),
             ("delay:delay_s=x", "not a finite number"),
             ("actuator_lag:tau_s=-1", "`tau_s` = -1"),
+            (
+                "hysteresis:rate_s=0.1",
+                "belongs to rate_dependent_hysteresis",
+            ),
         ] {
             let e = EffectSet::parse_arg(bad).unwrap_err().to_string();
             assert!(e.contains(says), "{bad}: {e}");
