@@ -164,3 +164,31 @@ fn hil_help_lists_every_plant() {
         assert!(stdout.contains(name), "{name} missing from --help");
     }
 }
+
+#[test]
+#[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
+fn hil_runs_on_the_mcu_binary_under_qemu_with_faults() {
+    let out = std::env::temp_dir().join(format!("plantlab-hil-qemu-{}.csv", std::process::id()));
+    let (code, stdout, err) = plantlab(&[
+        "hil",
+        "--plant",
+        "piezo_stage",
+        "--controller",
+        &project("hil-sim/controllers/piezo_stage_ff_pi.toml"),
+        "--firmware",
+        "qemu",
+        "--effect",
+        "creep",
+        "--faults",
+        "corrupt=0.01",
+        "--duration",
+        "0.05",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("steps=500"), "{stdout}");
+    let csv = std::fs::read_to_string(&out).unwrap();
+    assert!(csv.contains("# firmware: plantlab-fw-qemu"), "{csv:.400}");
+    let _ = std::fs::remove_file(out);
+}
