@@ -1,6 +1,7 @@
 //! plantlab-hil: the plant simulator side of hardware-in-the-loop testing.
 //!
-//! - [`plant`]: the seed plants (piezo stage, piezo actuator, two-link arm) with switchable truth effects,
+//! - [`plant`]: the five seed systems (piezo stage, piezo actuator, two-link arm, pendulum and
+//!   multirotor rig, planing hull) with switchable truth effects,
 //!   described in TOML.
 //! - [`effects`]: the library of real-world effects (delay, backlash, friction, creep …).
 //! - [`sensor`]: seeded sensor noise and quantisation.
