@@ -339,6 +339,14 @@ fn controller_dt(controller: &ControllerConfig) -> Option<f64> {
     }
 }
 
+/// Sensor channels `controller` reads, when it needs a fixed number.
+fn controller_channels(controller: &ControllerConfig) -> Option<usize> {
+    match controller {
+        ControllerConfig::PiezoStage(p) => Some(p.axes.len()),
+        _ => None,
+    }
+}
+
 /// Everything checked before the firmware is opened: plant with effects, controller, period.
 pub fn prepare(
     opts: &HilOptions,
@@ -352,6 +360,21 @@ pub fn prepare(
         error,
     })?;
     let controller = load_controller(&opts.controller)?;
+    if let Some(n) = controller_channels(&controller) {
+        if plant.outputs() < n || plant.inputs() < n {
+            return Err(bad(
+                "--controller",
+                format!(
+                    "{} reads {n} sensor channels and drives {n}; plant `{}` has {} output(s) \
+                     and {} input(s)",
+                    opts.controller.display(),
+                    spec.name(),
+                    plant.outputs(),
+                    plant.inputs()
+                ),
+            ));
+        }
+    }
     let dt_s = match (opts.dt_s, controller_dt(&controller)) {
         (Some(given), Some(law)) if (given - law).abs() > 1e-9 * law => {
             return Err(bad(

@@ -118,7 +118,11 @@ fn hil_bad_input_is_named_with_exit_code_2_and_writes_nothing() {
         std::env::temp_dir().join(format!("plantlab-ctl-{}.toml", std::process::id()));
     std::fs::write(&bad_controller, "[PiezoStage]\ndt_s = \"fast\"\n").unwrap();
     let controller = project("hil-sim/controllers/piezo_stage_ff_pi.toml");
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["--plant", "piezo_actuator"],
+            "plant `piezo_actuator` has 1 output(s)",
+        ),
         (&["--plant", "crane"], "unknown plant `crane`"),
         (
             &["--plant", "piezo_stage", "--effect", "coulomb_friction"],
