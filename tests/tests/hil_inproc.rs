@@ -1,10 +1,15 @@
 //! End to end, in-process: the demo experiment closed loop, determinism, bad frames, bad peers.
 
+use plantlab_hil::effects::EffectSet;
 use plantlab_hil::link::Link;
 use plantlab_hil::plant::piezo_stage::PiezoStage;
-use plantlab_hil::runner::{run_lockstep, RunOptions, Sample};
+use plantlab_hil::plant::PlantSpec;
+use plantlab_hil::runner::{
+    fault_recovery_frames, run_lockstep, Pacing, RunOptions, RunStats, Sample,
+};
 use plantlab_hil::session::{FirmwareChoice, Session};
-use plantlab_hil::transport::{Corrupting, InProcess, LinkError, Transport};
+use plantlab_hil::transport::{Corrupting, FaultLog, FaultRates, InProcess, LinkError, Transport};
+use plantlab_host::bench;
 use plantlab_host::demo::{self, Case, DemoOptions, Trajectory};
 use plantlab_shared::params::PiezoStageParams;
 use plantlab_shared::{Configure, ControllerConfig, Frame, Hello, LinkConfig, MAX_FRAME_LEN};
@@ -151,6 +156,71 @@ fn corrupted_frames_are_counted_and_the_run_completes() {
     assert_eq!(stats.answered + stats.timeouts, 5000);
 }
 
+/// [`bench::fault_injection_run`] with `rates` both ways, unpacked.
+fn faulty_run(rates: FaultRates, steps: usize) -> (RunStats, Vec<bool>, FaultLog, u64, u64) {
+    let r = bench::fault_injection_run(rates, steps, 11).unwrap();
+    (
+        r.stats,
+        r.answered,
+        r.log,
+        r.firmware_bad_frames,
+        r.host_bad_frames,
+    )
+}
+
+#[test]
+fn one_percent_drops_and_corruption_are_all_counted_and_the_loop_recovers_within_one_frame() {
+    let rates = FaultRates {
+        drop: 0.01,
+        corrupt: 0.01,
+        ..FaultRates::default()
+    };
+    let (stats, answered, log, fw_bad, host_bad) = faulty_run(rates, 20_000);
+    assert_eq!(stats.steps, 20_000);
+    let (to, from) = (log.to_firmware, log.from_firmware);
+    assert!(to.dropped > 100 && to.corrupted > 100, "{log:?}");
+    assert!(from.dropped > 100 && from.corrupted > 100, "{log:?}");
+    // Every corrupted frame is detected and counted where it arrives.
+    assert_eq!(fw_bad, to.corrupted);
+    assert_eq!(host_bad, from.corrupted);
+    // Exactly the periods hit by a fault go unanswered, and the next clean one is answered.
+    for (k, &ok) in answered.iter().enumerate() {
+        assert_eq!(ok, !log.seqs.contains(&(k as u32)), "period {k}");
+    }
+    assert_eq!(stats.timeouts as usize, log.seqs.len());
+    assert_eq!(fault_recovery_frames(&answered, &log.seqs), 1);
+}
+
+#[test]
+fn duplicated_and_delayed_frames_are_dropped_as_duplicates_and_stale() {
+    let rates = FaultRates {
+        duplicate: 0.01,
+        delay: 0.01,
+        ..FaultRates::default()
+    };
+    let (stats, answered, log, fw_bad, host_bad) = faulty_run(rates, 20_000);
+    let (to, from) = (log.to_firmware, log.from_firmware);
+    assert_eq!((fw_bad, host_bad), (0, 0));
+    let duplicated = to.duplicated + from.duplicated;
+    let delayed = to.delayed + from.delayed;
+    assert!(duplicated > 200 && delayed > 200, "{log:?}");
+    // Every extra or late answer is dropped and counted: a few coincide (a duplicate of a
+    // delayed frame, a fault in the closing status exchange), so allow 2 %.
+    let summary = stats.summary();
+    let dropped = stats.duplicates_dropped + stats.stale_dropped;
+    assert!(dropped <= duplicated + delayed + 2, "{summary} {log:?}");
+    assert!(
+        dropped as f64 >= 0.98 * (duplicated + delayed) as f64,
+        "{summary} {log:?}"
+    );
+    // Only a delayed frame costs a period, and only its own.
+    assert!(stats.timeouts <= delayed);
+    for (k, &ok) in answered.iter().enumerate() {
+        assert!(ok || log.seqs.contains(&(k as u32)), "period {k}");
+    }
+    assert!(fault_recovery_frames(&answered, &log.seqs) <= 1);
+}
+
 /// A peer that answers every Hello with a Hello of another protocol version.
 struct WrongVersionPeer {
     out: Vec<u8>,
@@ -218,4 +288,167 @@ fn bad_configuration_is_refused_with_the_field() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("axes[0].ki_v_per_m_s"), "{err}");
+}
+
+/// Run `plant` (by name, with `effects`) for `steps` periods of `dt_s` on the in-process
+/// firmware with `controller`; the samples and statistics.
+fn run_plant(
+    plant: &str,
+    effects: &[&str],
+    controller: &ControllerConfig,
+    dt_s: f64,
+    steps: usize,
+    seed: u64,
+) -> (Vec<Sample>, RunStats) {
+    let mut spec = PlantSpec::by_name(plant).unwrap();
+    for e in effects {
+        spec.effects_mut().merge(EffectSet::parse_arg(e).unwrap());
+    }
+    let mut plant = spec.build().unwrap();
+    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
+    let opts = RunOptions {
+        dt_s,
+        steps,
+        seed,
+        response_timeout: Duration::ZERO,
+    };
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t, r);
+    let mut samples = Vec::new();
+    let stats = session
+        .run(controller, plant.as_mut(), &reference, &opts, |s| {
+            samples.push(*s)
+        })
+        .unwrap();
+    (samples, stats)
+}
+
+#[test]
+fn every_plant_runs_through_the_lockstep_runner_with_the_off_law() {
+    for name in plantlab_hil::plant::KNOWN_PLANTS {
+        let (samples, stats) = run_plant(name, &["drift"], &ControllerConfig::Off, 1e-3, 500, 3);
+        assert_eq!(stats.answered, 500, "{name}: {}", stats.summary());
+        // Off: every drive holds its rest value (0 within the input range), and the drifting
+        // sensor moves regardless.
+        let plant = PlantSpec::by_name(name).unwrap().build().unwrap();
+        let (lo, hi) = plant.input_limits();
+        let rest = (0.0f64.clamp(lo, hi) / plant.dac_lsb()).round() * plant.dac_lsb();
+        assert!(
+            samples
+                .iter()
+                .all(|s| s.u[..plant.inputs()].iter().all(|&u| u == rest)),
+            "{name}"
+        );
+        let last = samples.last().unwrap();
+        assert!(last.y[0] > samples[0].y[0], "{name}: drift shows on y0");
+    }
+}
+
+#[test]
+fn same_seed_same_run_with_noise_and_effects() {
+    let controller = ControllerConfig::PiezoStage(PiezoStageParams::seed1(true));
+    let effects = ["sensor_noise", "delay", "hysteresis", "resonance"];
+    let run = |seed| run_plant("piezo_stage", &effects, &controller, demo::DT_S, 1500, seed).0;
+    let key = |s: &Sample| (s.u_counts, s.y.map(f64::to_bits));
+    let (a, b, c) = (run(4), run(4), run(5));
+    assert!(a.iter().map(key).eq(b.iter().map(key)));
+    assert!(!a.iter().map(key).eq(c.iter().map(key)));
+}
+
+#[test]
+fn realtime_pacing_keeps_to_wall_time_and_reports_rate_and_jitter() {
+    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
+    let mut plant = PlantSpec::by_name("pendulum").unwrap().build().unwrap();
+    let opts = RunOptions {
+        dt_s: 1e-3,
+        steps: 150,
+        seed: 1,
+        response_timeout: Duration::ZERO,
+    };
+    let stats = session
+        .run_paced(
+            &ControllerConfig::Off,
+            plant.as_mut(),
+            &|_, r: &mut [f64]| r.fill(0.0),
+            &opts,
+            Pacing::Realtime,
+            |_| {},
+        )
+        .unwrap();
+    // The last period starts at 149 ms: the run cannot have been faster.
+    assert!(stats.wall_s >= 0.149, "{}", stats.wall_s);
+    let pacing = stats.pacing.expect("a paced run reports its pacing");
+    assert!(pacing.achieved_hz <= 1000.0 * 150.0 / 149.0, "{pacing:?}");
+    assert!(pacing.jitter_max_s >= pacing.jitter_rms_s && pacing.jitter_rms_s >= 0.0);
+    assert!(stats.summary().contains("realtime_hz="));
+    // Unpaced, the same run reports no pacing.
+    let stats = session
+        .run(
+            &ControllerConfig::Off,
+            plant.as_mut(),
+            &|_, r: &mut [f64]| r.fill(0.0),
+            &opts,
+            |_| {},
+        )
+        .unwrap();
+    assert!(stats.pacing.is_none());
+}
+
+#[test]
+fn silent_link_puts_the_firmware_in_failsafe_within_its_timeout_and_it_leaves_when_frames_return() {
+    let mut link = Link::new(Corrupting::with_faults(
+        InProcess::new(),
+        FaultRates::default(),
+        FaultRates::default(),
+        1,
+    ));
+    link.handshake(Duration::from_secs(1)).unwrap();
+    let cfg = Configure {
+        link: LinkConfig {
+            timeout_ms: 50,
+            max_consecutive_bad_frames: 8,
+        },
+        controller: ControllerConfig::PiezoStage(PiezoStageParams::seed1(true)),
+    };
+    link.configure(&cfg, Duration::from_secs(1)).unwrap();
+    let mut plant = PiezoStage::new(demo::demo_plant(false)).unwrap();
+    let opts = RunOptions {
+        dt_s: demo::DT_S,
+        steps: 100,
+        seed: 1,
+        response_timeout: Duration::ZERO,
+    };
+    let reference = |t: f64, r: &mut [f64]| Trajectory::Step.reference(t, r);
+    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |_| {}).unwrap();
+    assert_eq!((stats.answered, stats.failsafe_steps), (100, 0));
+    // Silence: every frame to the firmware is lost from now on.
+    link.transport_mut().sent.drop = 1.0;
+    let silent_since = Instant::now();
+    let status = loop {
+        match link.recv(Instant::now()).unwrap() {
+            Some(Frame::Status(s)) => break s,
+            _ if silent_since.elapsed() > Duration::from_secs(5) => panic!("no failsafe"),
+            _ => std::thread::sleep(Duration::from_millis(1)),
+        }
+    };
+    let waited = silent_since.elapsed();
+    assert!(
+        status.failsafe && status.counters.timeouts == 1,
+        "{status:?}"
+    );
+    assert!(
+        waited >= Duration::from_millis(50) && waited < Duration::from_millis(300),
+        "failsafe after {waited:?} of silence, timeout 50 ms"
+    );
+    // The link returns: the next period is answered normally.
+    link.transport_mut().sent.drop = 0.0;
+    let mut flags = Vec::new();
+    let stats = run_lockstep(&mut link, &mut plant, &reference, &opts, |s| {
+        flags.push(s.flags)
+    })
+    .unwrap();
+    assert_eq!(stats.answered, 100, "{}", stats.summary());
+    assert_eq!(
+        stats.failsafe_steps, 0,
+        "left failsafe at the first Sensor: {flags:?}"
+    );
 }

@@ -10,43 +10,18 @@
 //! `g = A·d` is the stage's static gain (stack `d` times the flexure amplification `A`), `c` the
 //! crosstalk into the other axis, `ω = 2π·resonance_hz`, `ζ` the damping ratio. The Bouc–Wen
 //! state moves with the voltage jump at each sample (rate-independent), integrated in the voltage
-//! domain by RK4 in sub-steps of at most 0.1 V; the mechanics (linear, with `q_i` held over the
-//! period) by their exact zero-order-hold transition `exp(A·dt)`, computed once per period
-//! length; creep by its exact first-order step.
+//! domain by RK4 in sub-steps of at most 0.1 V; the mechanics, when linear (no cubic stiffness),
+//! by their exact zero-order-hold transition `exp(A·dt)` computed once per period length, and
+//! otherwise by RK4 with `substeps` fixed steps per control period; creep by its exact
+//! first-order step.
 
 use super::{InvalidPlant, Plant};
+use crate::effects::creep::CreepElements;
+pub use crate::effects::CreepParams;
+use crate::effects::{EffectSet, ParameterMismatch};
 use crate::sensor::SensorModel;
 use plantlab_shared::params::{BoucWenParams, SEED1_AMPLIFICATION, SEED1_D_M_PER_V};
 use serde::{Deserialize, Serialize};
-
-/// Creep of a piezo stack: first-order (Kelvin–Voigt) elements, one per decade of time constant,
-/// each of weight `per_decade·g`: their sum approximates the logarithmic creep law
-/// `x(t) ≈ x(t0)·(1 + per_decade·log10(t/t0))` over the decades spanned by `tau_s`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CreepParams {
-    /// Creep per decade of time, as a fraction of the static displacement (typ. 0.01–0.02).
-    pub per_decade: f64,
-    /// Time constants of the elements, in s (one per decade).
-    pub tau_s: Vec<f64>,
-}
-
-impl Default for CreepParams {
-    fn default() -> Self {
-        Self {
-            per_decade: 0.015,
-            tau_s: vec![0.01, 0.1, 1.0, 10.0],
-        }
-    }
-}
-
-/// Truth effects the nominal model lacks, switched on per run.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PiezoStageEffects {
-    /// Creep (drift after a step), off when absent.
-    pub creep: Option<CreepParams>,
-}
 
 /// Parameters of the XY piezo stage (TOML `kind = "piezo_stage"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,16 +47,21 @@ pub struct PiezoStageParams {
     pub dac_lsb_v: f64,
     /// Position sensor of each axis.
     pub sensor: SensorModel,
-    /// Switchable truth effects.
+    /// RK4 steps of the mechanics per control period when the flexure is nonlinear (cubic
+    /// stiffness); the linear flexure is stepped exactly.
+    pub substeps: u32,
+    /// Switchable truth effects (the stage itself models `creep`, `cubic_stiffness` and
+    /// `parameter_mismatch`; the signal-level ones are applied by
+    /// [`crate::plant::PlantSpec::build`]).
     #[serde(default)]
-    pub effects: PiezoStageEffects,
+    pub effects: EffectSet,
 }
 
 impl PiezoStageParams {
     /// The seed-1 stage: 800 Hz, ζ = 0.05, d = 1.62e-7 m/V, A = 5.6, 1 % crosstalk, the seed's
     /// Bouc–Wen set, a semi-bipolar −30…150 V amplifier with a 16-bit DAC (see
     /// `plantlab_shared::params::PiezoStageParams::seed1` for why −30 V), a 1 nm sensor with 1 nm RMS noise,
-    /// no effects.
+    /// 4 RK4 sub-steps (40 kHz at a 10 kHz control rate), no effects.
     pub fn seed1() -> Self {
         Self {
             resonance_hz: 800.0,
@@ -94,11 +74,23 @@ impl PiezoStageParams {
             u_max_v: 150.0,
             dac_lsb_v: 180.0 / 65535.0,
             sensor: SensorModel {
-                lsb_m: 1e-9,
-                noise_rms_m: 1e-9,
+                lsb: 1e-9,
+                noise_rms: 1e-9,
             },
-            effects: PiezoStageEffects::default(),
+            substeps: 4,
+            effects: EffectSet::default(),
         }
+    }
+
+    /// The stage as the machine is when `m` says how it differs from the nominal: the mode
+    /// frequency scales with `√(k/m)` (the payload adds to the platform's moving mass
+    /// [`MOVING_MASS_KG`]) and the damping ratio with `c/√(k·m)`.
+    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+        let mass = m.mass_scale * (1.0 + m.payload_kg / MOVING_MASS_KG);
+        let mut p = self.clone();
+        p.resonance_hz *= (m.stiffness_scale / mass).sqrt();
+        p.damping_ratio *= m.damping_scale / (m.stiffness_scale * mass).sqrt();
+        p
     }
 
     /// Static gain `g = A·d`, in m/V.
@@ -114,7 +106,7 @@ impl PiezoStageParams {
             ("stack_d_m_per_v", self.stack_d_m_per_v),
             ("amplification", self.amplification),
             ("dac_lsb_v", self.dac_lsb_v),
-            ("sensor.lsb_m", self.sensor.lsb_m),
+            ("sensor.lsb", self.sensor.lsb),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -125,7 +117,7 @@ impl PiezoStageParams {
             ("crosstalk", self.crosstalk),
             ("u_min_v", self.u_min_v),
             ("u_max_v", self.u_max_v),
-            ("sensor.noise_rms_m", self.sensor.noise_rms_m),
+            ("sensor.noise_rms", self.sensor.noise_rms),
             ("bouc_wen.alpha", self.bouc_wen.alpha as f64),
             ("bouc_wen.beta_per_v", self.bouc_wen.beta_per_v as f64),
             ("bouc_wen.gamma_per_v", self.bouc_wen.gamma_per_v as f64),
@@ -142,35 +134,29 @@ impl PiezoStageParams {
                 "must exceed u_min_v",
             ));
         }
-        if self.sensor.noise_rms_m < 0.0 {
-            let v = self.sensor.noise_rms_m;
-            return Err(InvalidPlant::new("sensor.noise_rms_m", v, "must be ≥ 0"));
+        if self.sensor.noise_rms < 0.0 {
+            let v = self.sensor.noise_rms;
+            return Err(InvalidPlant::new("sensor.noise_rms", v, "must be ≥ 0"));
         }
-        if let Some(c) = &self.effects.creep {
-            if !(c.per_decade.is_finite() && c.per_decade >= 0.0) {
-                let v = c.per_decade;
-                return Err(InvalidPlant::new(
-                    "effects.creep.per_decade",
-                    v,
-                    "must be ≥ 0",
-                ));
-            }
-            if let Some(&t) = c.tau_s.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
-                return Err(InvalidPlant::new("effects.creep.tau_s", t, "must be > 0"));
-            }
+        if self.substeps == 0 || self.substeps > 10_000 {
+            let v = self.substeps as f64;
+            return Err(InvalidPlant::new("substeps", v, "must be 1..=10000"));
         }
         Ok(())
     }
 }
 
+/// Moving mass of one axis's platform, in kg: a small AFM flexure stage (the seed gives none).
+pub const MOVING_MASS_KG: f64 = 0.05;
+
 /// State of one axis.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct Axis {
     x: f64,
     v: f64,
     h: f64,
     u: f64,
-    creep: Vec<f64>,
+    creep: Option<CreepElements>,
 }
 
 /// The simulated stage.
@@ -180,45 +166,49 @@ pub struct PiezoStage {
     axes: [Axis; 2],
     omega2: f64,
     two_zeta_omega: f64,
-    /// Zero-order-hold transition of `(x, v)` over `transition_dt`: `exp(A·dt)` with
-    /// `A = [[0, 1], [−ω², −2ζω]]`; the held target `q` enters as `(I − Φ)·(q, 0)`.
+    /// Cubic stiffening `c/x_fs²` (0: linear flexure), in 1/m².
+    cubic_per_m2: f64,
+    /// Zero-order-hold transition of `(x, v)` over `transition_dt` for the linear flexure:
+    /// `exp(A·dt)` with `A = [[0, 1], [−ω², −2ζω]]`; the held target `q` enters as
+    /// `(I − Φ)·(q, 0)`.
     transition: [[f64; 2]; 2],
     /// Period the transition was computed for, in s (NaN: not yet).
     transition_dt: f64,
-    /// Weight of every creep element, `per_decade·g`, in m/V.
-    creep_gain: f64,
-    /// `exp(−dt/τ_k)` of each creep element for the period `creep_decay_dt`.
-    creep_decay: Vec<f64>,
-    /// Period the decays were computed for, in s (NaN: not yet).
-    creep_decay_dt: f64,
 }
 
 /// Largest voltage increment of one RK4 sub-step of the hysteresis, in V.
 const HYSTERESIS_SUBSTEP_V: f64 = 0.1;
 
 impl PiezoStage {
-    /// A stage at rest (0 V, no hysteresis, no creep) with parameters `p` (validated).
+    /// A stage at rest (0 V, no hysteresis, no creep) with parameters `p` (validated); its
+    /// `creep`, `cubic_stiffness` and `parameter_mismatch` effects are modelled here.
     pub fn new(p: PiezoStageParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
-        let omega = 2.0 * core::f64::consts::PI * p.resonance_hz;
-        // One element per decade: each settles over about one decade around its τ, so the sum
-        // rises by per_decade of the static displacement per decade of time.
-        let (creep_gain, elements) = p.effects.creep.as_ref().map_or((0.0, 0), |c| {
-            (c.per_decade * p.gain_m_per_v(), c.tau_s.len())
-        });
-        let axis = Axis {
-            creep: vec![0.0; elements],
-            ..Axis::default()
+        let p = match &p.effects.parameter_mismatch {
+            Some(m) => p.mismatched(m),
+            None => p,
         };
+        let omega = 2.0 * core::f64::consts::PI * p.resonance_hz;
+        // Creep grows from the stack's static displacement g·u (see `advance`).
+        let axis = Axis {
+            x: 0.0,
+            v: 0.0,
+            h: 0.0,
+            u: 0.0,
+            creep: p.effects.creep.as_ref().map(CreepElements::new),
+        };
+        let stroke = p.gain_m_per_v() * (p.u_max_v - p.u_min_v);
+        let cubic_per_m2 = p
+            .effects
+            .cubic_stiffness
+            .map_or(0.0, |c| c.coefficient.unwrap_or(0.2) / (stroke * stroke));
         Ok(Self {
             omega2: omega * omega,
             two_zeta_omega: 2.0 * p.damping_ratio * omega,
+            axes: [axis.clone(), axis],
+            cubic_per_m2,
             transition: [[1.0, 0.0], [0.0, 1.0]],
             transition_dt: f64::NAN,
-            axes: [axis.clone(), axis],
-            creep_gain,
-            creep_decay: vec![0.0; elements],
-            creep_decay_dt: f64::NAN,
             p,
         })
     }
@@ -266,8 +256,12 @@ impl Plant for PiezoStage {
         self.p.dac_lsb_v
     }
 
-    fn sensor(&self) -> &SensorModel {
-        &self.p.sensor
+    fn sensor(&self, _output: usize) -> SensorModel {
+        self.p.sensor
+    }
+
+    fn output_span(&self, _output: usize) -> f64 {
+        self.p.gain_m_per_v() * (self.p.u_max_v - self.p.u_min_v)
     }
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
@@ -283,35 +277,41 @@ impl Plant for PiezoStage {
             g * (self.axes[0].u - self.axes[0].h),
             g * (self.axes[1].u - self.axes[1].h),
         ];
-        if self.transition_dt != dt_s {
+        let c = self.p.crosstalk;
+        let linear = self.cubic_per_m2 == 0.0;
+        if linear && self.transition_dt != dt_s {
             let a = nalgebra::Matrix2::new(0.0, 1.0, -self.omega2, -self.two_zeta_omega);
             let phi = (a * dt_s).exp();
             self.transition = [[phi[(0, 0)], phi[(0, 1)]], [phi[(1, 0)], phi[(1, 1)]]];
             self.transition_dt = dt_s;
         }
         let [[p11, p12], [p21, p22]] = self.transition;
-        let c = self.p.crosstalk;
+        let h = dt_s / self.p.substeps as f64;
+        let (w2, tzw, k3) = (self.omega2, self.two_zeta_omega, self.cubic_per_m2);
         for i in 0..2 {
-            let creep: f64 = self.axes[i].creep.iter().sum();
+            let creep = self.axes[i].creep.as_ref().map_or(0.0, CreepElements::sum);
             let q = stack[i] + c * stack[1 - i] + creep;
             let a = &mut self.axes[i];
-            // (x, v) ← Φ·(x, v) + (I − Φ)·(q, 0): exact for q held over the period.
-            let (x, v) = (a.x, a.v);
-            a.x = p11 * x + p12 * v + (1.0 - p11) * q;
-            a.v = p21 * x + p22 * v - p21 * q;
-        }
-        if let Some(creep) = &self.p.effects.creep {
-            if self.creep_decay_dt != dt_s {
-                for (decay, tau) in self.creep_decay.iter_mut().zip(&creep.tau_s) {
-                    *decay = (-dt_s / tau).exp();
-                }
-                self.creep_decay_dt = dt_s;
+            if linear {
+                // (x, v) ← Φ·(x, v) + (I − Φ)·(q, 0): exact for q held over the period.
+                let (x, v) = (a.x, a.v);
+                a.x = p11 * x + p12 * v + (1.0 - p11) * q;
+                a.v = p21 * x + p22 * v - p21 * q;
+                continue;
             }
-            let k = self.creep_gain;
-            for a in &mut self.axes {
-                for (z, decay) in a.creep.iter_mut().zip(&self.creep_decay) {
-                    *z = decay * *z + (1.0 - decay) * k * a.u;
-                }
+            let f = |x: f64, v: f64| (v, w2 * (q - x - k3 * x * x * x) - tzw * v);
+            for _ in 0..self.p.substeps {
+                let (k1x, k1v) = f(a.x, a.v);
+                let (k2x, k2v) = f(a.x + 0.5 * h * k1x, a.v + 0.5 * h * k1v);
+                let (k3x, k3v) = f(a.x + 0.5 * h * k2x, a.v + 0.5 * h * k2v);
+                let (k4x, k4v) = f(a.x + h * k3x, a.v + h * k3v);
+                a.x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+                a.v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+            }
+        }
+        for a in &mut self.axes {
+            if let Some(creep) = &mut a.creep {
+                creep.advance(g * a.u, dt_s);
             }
         }
     }
@@ -334,6 +334,34 @@ mod tests {
         let mut y = [0.0; 2];
         stage.outputs_si(&mut y);
         y
+    }
+
+    #[test]
+    fn mechanics_follow_the_analytic_step_response() {
+        // A held target q from rest: x(t) = q·(1 − e^{−ζωt}·(cos ω_d t + ζ/√(1−ζ²)·sin ω_d t)).
+        let p = PiezoStageParams::seed1();
+        let (omega, zeta) = (
+            2.0 * core::f64::consts::PI * p.resonance_hz,
+            p.damping_ratio,
+        );
+        let omega_d = omega * (1.0 - zeta * zeta).sqrt();
+        let mut stage = PiezoStage::new(p).unwrap();
+        // Below the hysteresis: a small, steady drive, so q is constant after the first period.
+        stage.advance(&[1.0, 0.0], 1e-4);
+        let q = stage.axes[0].u * stage.p.gain_m_per_v() - stage.axes[0].h * stage.p.gain_m_per_v();
+        let mut worst: f64 = 0.0;
+        for k in 1..=200 {
+            let t = k as f64 * 1e-4;
+            let env = (-zeta * omega * t).exp();
+            let exact = q
+                * (1.0
+                    - env
+                        * ((omega_d * t).cos()
+                            + zeta / (1.0 - zeta * zeta).sqrt() * (omega_d * t).sin()));
+            worst = worst.max((stage.axes[0].x - exact).abs());
+            stage.advance(&[1.0, 0.0], 1e-4);
+        }
+        assert!(worst < 1e-9 * q.abs(), "worst {worst:e} of q = {q:e}");
     }
 
     #[test]
@@ -376,34 +404,6 @@ mod tests {
     }
 
     #[test]
-    fn mechanics_follow_the_analytic_step_response() {
-        // A held target q from rest: x(t) = q·(1 − e^{−ζωt}·(cos ω_d t + ζ/√(1−ζ²)·sin ω_d t)).
-        let p = PiezoStageParams::seed1();
-        let (omega, zeta) = (
-            2.0 * core::f64::consts::PI * p.resonance_hz,
-            p.damping_ratio,
-        );
-        let omega_d = omega * (1.0 - zeta * zeta).sqrt();
-        let mut stage = PiezoStage::new(p).unwrap();
-        // Below the hysteresis: a small, steady drive, so q is constant after the first period.
-        stage.advance(&[1.0, 0.0], 1e-4);
-        let q = stage.axes[0].u * stage.p.gain_m_per_v() - stage.axes[0].h * stage.p.gain_m_per_v();
-        let mut worst: f64 = 0.0;
-        for k in 1..=200 {
-            let t = k as f64 * 1e-4;
-            let env = (-zeta * omega * t).exp();
-            let exact = q
-                * (1.0
-                    - env
-                        * ((omega_d * t).cos()
-                            + zeta / (1.0 - zeta * zeta).sqrt() * (omega_d * t).sin()));
-            worst = worst.max((stage.axes[0].x - exact).abs());
-            stage.advance(&[1.0, 0.0], 1e-4);
-        }
-        assert!(worst < 1e-9 * q.abs(), "worst {worst:e} of q = {q:e}");
-    }
-
-    #[test]
     fn creep_drifts_after_a_step_only_when_switched_on() {
         let mut p = PiezoStageParams::seed1();
         let mut plain = PiezoStage::new(p.clone()).unwrap();
@@ -424,11 +424,5 @@ mod tests {
         let mut p = PiezoStageParams::seed1();
         p.resonance_hz = -1.0;
         assert_eq!(PiezoStage::new(p).unwrap_err().field, "resonance_hz");
-        let mut p = PiezoStageParams::seed1();
-        p.effects.creep = Some(CreepParams {
-            per_decade: 0.01,
-            tau_s: vec![1.0, 0.0],
-        });
-        assert_eq!(PiezoStage::new(p).unwrap_err().field, "effects.creep.tau_s");
     }
 }
