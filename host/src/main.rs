@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
+use plantlab_host::identify::commands as identify;
 use plantlab_host::{bench, demo};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -60,6 +61,15 @@ enum Command {
         #[arg(long, default_value_t = 1_000)]
         qemu_steps: usize,
     },
+    /// Identify a model from data; writes its parameters as TOML.
+    #[command(subcommand)]
+    Identify(Identify),
+}
+
+#[derive(Subcommand)]
+enum Identify {
+    /// 2nd-order transfer function from frequency-response data (seed 5).
+    Frf(identify::FrfArgs),
 }
 
 fn main() -> ExitCode {
@@ -78,14 +88,15 @@ fn main() -> ExitCode {
 }
 
 /// Errors the user fixes by changing the command: a port that does not open, a configuration
-/// the firmware refuses.
+/// the firmware refuses, data a fit cannot use.
 fn is_bad_input(e: &anyhow::Error) -> bool {
-    e.chain().any(|c| {
-        matches!(
-            c.downcast_ref::<LinkError>(),
-            Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
-        )
-    })
+    identify::is_bad_input(e)
+        || e.chain().any(|c| {
+            matches!(
+                c.downcast_ref::<LinkError>(),
+                Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
+            )
+        })
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -133,6 +144,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 plantlab_hil::record::write_atomically(&path, text.as_bytes())
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
+            Ok(())
+        }
+        Command::Identify(method) => {
+            let summary = match method {
+                Identify::Frf(args) => identify::run_frf(&args)?,
+            };
+            print!("{summary}");
             Ok(())
         }
     }

@@ -6,8 +6,11 @@
 //! - [`metrics`]: RE %, RMSE, MAE and the checks every fit makes on its data.
 //! - [`progress`]: progress bars shown only on a terminal.
 
+pub mod commands;
 pub mod excitation;
+pub mod frf;
 pub mod ga;
 pub mod metrics;
 pub mod progress;
 pub mod search_space;
+pub mod transfer_function;

@@ -1,0 +1,153 @@
+//! The `plantlab identify` methods of seeds 3, 4 and 5 as commands: arguments, reading the data
+//! files, running the fit, writing the model and the plots.
+
+use super::frf;
+use super::metrics::DataError;
+use crate::plot::{write_svg, Curve, Panel, PALETTE};
+use crate::table::{Table, TableError};
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+
+/// True when `e` is the user's to fix by changing the data or the command (exit code 2).
+pub fn is_bad_input(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<DataError>().is_some()
+            || c.downcast_ref::<TableError>().is_some()
+            || c.downcast_ref::<super::search_space::BoundsError>()
+                .is_some()
+            || c.downcast_ref::<super::excitation::ExcitationError>()
+                .is_some()
+    })
+}
+
+/// The sample period of the `t` column of `table`: uniform and strictly increasing, else an
+/// error naming the line.
+pub fn sample_period_s(table: &Table, t: &[f64]) -> Result<f64, DataError> {
+    if t.len() < 2 {
+        return Err(DataError::TooFewSamples {
+            place: "column t".into(),
+            found: t.len(),
+            need: 2,
+        });
+    }
+    if let Some(i) = (1..t.len()).find(|&i| t[i] <= t[i - 1]) {
+        return Err(DataError::Setting {
+            field: "t",
+            reason: format!("line {}: {} s does not increase", table.lines[i], t[i]),
+        });
+    }
+    let dt = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+    for i in 1..t.len() {
+        let step = t[i] - t[i - 1];
+        if (step - dt).abs() > 0.01 * dt {
+            return Err(DataError::Setting {
+                field: "t",
+                reason: format!(
+                    "line {}: step {step} s; need uniform steps of {dt} s",
+                    table.lines[i]
+                ),
+            });
+        }
+    }
+    Ok(dt)
+}
+
+/// Write `text` to `path` atomically, creating its folder.
+fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    plantlab_hil::record::write_atomically(path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// `plantlab identify frf`: a 2nd-order transfer function from frequency-response data.
+#[derive(Debug, clap::Args)]
+pub struct FrfArgs {
+    /// CSV with either `f_hz,magnitude,phase_deg` (Bode points, gain and degrees) or `t,u,y`
+    /// (a sine sweep or stepped sines, uniformly sampled).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Welch segment length in samples, for stationary or periodic excitation; without it the
+    /// whole record is one DFT (a sweep or stepped sines from rest, ringing down at the end).
+    #[arg(long)]
+    pub segment: Option<usize>,
+    /// Where to write the model (TOML, `kind = "transfer_function"`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also draw the Bode plot, measured vs model, into this SVG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// Run `identify frf`; returns the summary to print.
+pub fn run_frf(args: &FrfArgs) -> anyhow::Result<String> {
+    let table = Table::read(&args.data)?;
+    let points = if table.names.iter().any(|n| n == "f_hz") {
+        frf::from_bode(
+            table.column("f_hz")?,
+            table.column("magnitude")?,
+            table.column("phase_deg")?,
+        )
+    } else {
+        let (t, u, y) = (table.column("t")?, table.column("u")?, table.column("y")?);
+        sample_period_s(&table, t).and_then(|dt| frf::estimate(u, y, dt, args.segment))
+    }
+    .with_context(|| table.path.display().to_string())?;
+    let fit = frf::fit_second_order(&points).with_context(|| table.path.display().to_string())?;
+    write_text(&args.out, &toml::to_string(&fit.model)?)?;
+    if let Some(svg) = &args.plot {
+        bode_plot(svg, &points, &fit.model)?;
+    }
+    Ok(format!(
+        "G(s) = {:.6} / (s^2 + {:.6} s + {:.6})  (wn {:.4} rad/s, zeta {:.5})\n\
+         held-out points {} of {}: magnitude {:.4} dB RMS, phase {:.4} deg RMS, RE {:.4} %\n\
+         wrote {}\n",
+        fit.model.num[0],
+        fit.model.den[1],
+        fit.model.den[2],
+        fit.model.natural_frequency_rad_s().unwrap_or(f64::NAN),
+        fit.model.damping_ratio().unwrap_or(f64::NAN),
+        fit.points.1,
+        fit.points.0 + fit.points.1,
+        fit.holdout_mag_db_rms,
+        fit.holdout_phase_deg_rms,
+        fit.holdout_re_pct,
+        args.out.display()
+    ))
+}
+
+fn bode_plot(
+    path: &Path,
+    points: &[frf::BodePoint],
+    model: &super::transfer_function::TransferFunction,
+) -> anyhow::Result<()> {
+    let x = |p: &frf::BodePoint| p.f_hz.log10();
+    let model_g = |p: &frf::BodePoint| model.response(2.0 * std::f64::consts::PI * p.f_hz);
+    let curve = |label: &str, k: usize, f: &dyn Fn(&frf::BodePoint) -> f64| Curve {
+        label: label.into(),
+        color: PALETTE[k],
+        points: points.iter().map(|p| (x(p), f(p))).collect(),
+    };
+    let panels = [
+        Panel {
+            title: "magnitude".into(),
+            x_label: "log10 f (Hz)".into(),
+            y_label: "|G| (dB)".into(),
+            curves: vec![
+                curve("measured", 0, &|p| 20.0 * p.g.norm().log10()),
+                curve("model", 1, &|p| 20.0 * model_g(p).norm().log10()),
+            ],
+        },
+        Panel {
+            title: "phase".into(),
+            x_label: "log10 f (Hz)".into(),
+            y_label: "phase (deg)".into(),
+            curves: vec![
+                curve("measured", 0, &|p| p.g.arg().to_degrees()),
+                curve("model", 1, &|p| model_g(p).arg().to_degrees()),
+            ],
+        },
+    ];
+    write_svg(path, "frequency response, measured vs model", &panels)
+}

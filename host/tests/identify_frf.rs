@@ -1,0 +1,176 @@
+//! Frequency-response fit (seed 5): recover G(s) = 3376.77/(s² + 18.59 s + 3376.77) from a noisy
+//! simulated sine sweep and from stepped-sine Bode points, through the library and the CLI.
+
+use plantlab_host::identify::excitation::{Chirp, Sweep};
+use plantlab_host::identify::frf;
+use plantlab_host::identify::transfer_function::TransferFunction;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use std::path::PathBuf;
+use std::process::Command;
+
+const DT: f64 = 1e-3;
+
+fn seed5() -> TransferFunction {
+    TransferFunction {
+        num: vec![3376.77],
+        den: vec![1.0, 18.59, 3376.77],
+    }
+}
+
+/// A log sweep 0.5–40 Hz through the seed's G(s), output noise at 2 % of the output RMS.
+fn sweep_record(seed: u64) -> (Vec<f64>, Vec<f64>) {
+    let chirp = Chirp {
+        f0_hz: 0.5,
+        f1_hz: 40.0,
+        duration_s: 60.0,
+        amplitude: 1.0,
+        sweep: Sweep::Logarithmic,
+    };
+    let mut u = chirp.samples(DT).unwrap();
+    // Rest at the end: the output rings down inside the record.
+    u.extend(std::iter::repeat_n(0.0, 5000));
+    let mut y = seed5().simulate(&u, DT).unwrap();
+    let rms = (y.iter().map(|v| v * v).sum::<f64>() / y.len() as f64).sqrt();
+    let noise = Normal::new(0.0, 0.02 * rms).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for v in &mut y {
+        *v += noise.sample(&mut rng);
+    }
+    (u, y)
+}
+
+fn assert_close(got: &TransferFunction, tol: [f64; 3]) {
+    let want = [3376.77, 18.59, 3376.77];
+    let have = [got.num[0], got.den[1], got.den[2]];
+    for ((h, w), t) in have.iter().zip(want).zip(tol) {
+        assert!((h - w).abs() <= t * w, "{have:?} vs {want:?}");
+    }
+}
+
+#[test]
+fn sine_sweep_with_noise_recovers_the_seed_model() {
+    for seed in [1, 2] {
+        let (u, y) = sweep_record(seed);
+        let points = frf::estimate(&u, &y, DT, None).unwrap();
+        let fit = frf::fit_second_order(&points).unwrap();
+        assert_close(&fit.model, [0.005, 0.01, 0.002]);
+        // Held-out points are raw single-bin estimates: their scatter is the noise.
+        assert!(fit.holdout_re_pct < 3.0, "{fit:?}");
+    }
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("plantlab-frf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn plantlab(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_plantlab"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn cli_fits_stepped_sine_bode_points_and_sweep_records() {
+    // Stepped sines: 1 % magnitude noise, 0.5° phase noise.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let mut bode = String::from("# stepped sine\nf_hz,magnitude,phase_deg\n");
+    for i in 0..60 {
+        let f = 0.5 * 1.08f64.powi(i);
+        let g = seed5().response(2.0 * std::f64::consts::PI * f);
+        let m = g.norm() * (1.0 + 0.01 * noise.sample(&mut rng));
+        let p = g.arg().to_degrees() + 0.5 * noise.sample(&mut rng);
+        bode.push_str(&format!("{f},{m},{p}\n"));
+    }
+    let data = tmp("bode.csv");
+    std::fs::write(&data, bode).unwrap();
+    let out = tmp("g.toml");
+    let svg = tmp("bode.svg");
+    let (code, stdout, err) = plantlab(&[
+        "identify",
+        "frf",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--plot",
+        svg.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("held-out points"), "{stdout}");
+    let model: TransferFunction = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_close(&model, [0.02, 0.05, 0.01]);
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+
+    let (u, y) = sweep_record(3);
+    let mut csv = String::from("t,u,y\n");
+    for (i, (u, y)) in u.iter().zip(&y).enumerate() {
+        csv.push_str(&format!("{},{u},{y}\n", i as f64 * DT));
+    }
+    let data = tmp("sweep.csv");
+    std::fs::write(&data, csv).unwrap();
+    let (code, _, err) = plantlab(&[
+        "identify",
+        "frf",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--segment",
+        "8192",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let model: TransferFunction = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_close(&model, [0.02, 0.05, 0.01]);
+}
+
+#[test]
+fn cli_bad_data_is_exit_2_naming_the_place() {
+    let out = tmp("never.toml");
+    let cases = [
+        ("nan.csv", "t,u,y\n0,1,2\n0.001,nan,2\n", "nan.csv:3:7"),
+        (
+            "const.csv",
+            &"t,u,y\n"
+                .chars()
+                .chain((0..100).flat_map(|i| {
+                    format!("{},1,{}\n", i as f64 * 1e-3, i)
+                        .chars()
+                        .collect::<Vec<_>>()
+                }))
+                .collect::<String>(),
+            "no excitation",
+        ),
+        (
+            "time.csv",
+            "t,u,y\n0,1,2\n0.001,2,2\n0.001,3,4\n",
+            "line 4: 0.001 s does not increase",
+        ),
+        ("cols.csv", "a,b\n1,2\n", "no column `t`"),
+    ];
+    for (name, text, want) in cases {
+        let data = tmp(name);
+        std::fs::write(&data, text).unwrap();
+        let (code, _, err) = plantlab(&[
+            "identify",
+            "frf",
+            "--data",
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 2, "{name}: {err}");
+        assert!(err.contains(want), "{name}: {err}");
+        assert!(err.contains(name), "{name}: {err}");
+    }
+    assert!(!out.exists(), "nothing written on bad input");
+}
