@@ -70,6 +70,8 @@ enum Command {
 enum Identify {
     /// 2nd-order transfer function from frequency-response data (seed 5).
     Frf(identify::FrfArgs),
+    /// Closed inner loop by least-squares ARX, mapped to (a s + b)/(s^2 + c s + d) (seed 3).
+    Arx(identify::ArxArgs),
 }
 
 fn main() -> ExitCode {
@@ -149,6 +151,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Identify(method) => {
             let summary = match method {
                 Identify::Frf(args) => identify::run_frf(&args)?,
+                Identify::Arx(args) => identify::run_arx(&args)?,
             };
             print!("{summary}");
             Ok(())

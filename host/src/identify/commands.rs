@@ -1,8 +1,8 @@
 //! The `plantlab identify` methods of seeds 3, 4 and 5 as commands: arguments, reading the data
 //! files, running the fit, writing the model and the plots.
 
-use super::frf;
 use super::metrics::DataError;
+use super::{arx, frf};
 use crate::plot::{write_svg, Curve, Panel, PALETTE};
 use crate::table::{Table, TableError};
 use anyhow::Context;
@@ -150,4 +150,94 @@ fn bode_plot(
         },
     ];
     write_svg(path, "frequency response, measured vs model", &panels)
+}
+
+/// `plantlab identify arx`: the stabilised inner loop by closed-loop least-squares ARX (seed 3).
+#[derive(Debug, clap::Args)]
+pub struct ArxArgs {
+    /// CSV with `t,u,y`: the inner loop's reference (the excitation, e.g. a chirp) and output,
+    /// uniformly sampled.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Fraction of the record, at its end, held out to judge the model.
+    #[arg(long, default_value_t = 0.3)]
+    pub holdout: f64,
+    /// Where to write the continuous model (TOML, `kind = "transfer_function"`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also plot measured vs model output on the held-out part into this SVG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// Run `identify arx`; returns the summary to print.
+pub fn run_arx(args: &ArxArgs) -> anyhow::Result<String> {
+    let table = Table::read(&args.data)?;
+    let (t, u, y) = (table.column("t")?, table.column("u")?, table.column("y")?);
+    let fit = sample_period_s(&table, t)
+        .and_then(|dt| arx::identify(u, y, dt, args.holdout))
+        .with_context(|| table.path.display().to_string())?;
+    write_text(&args.out, &toml::to_string(&fit.continuous)?)?;
+    if let Some(svg) = &args.plot {
+        let model = fit.continuous.simulate(u, fit.arx.dt_s)?;
+        let held = fit.train_samples..u.len();
+        time_plot(
+            svg,
+            "closed inner loop, held-out part",
+            &t[held.clone()],
+            &y[held.clone()],
+            &[("model", &model[held])],
+        )?;
+    }
+    let (g, m, mc) = (&fit.continuous, fit.holdout, fit.holdout_continuous);
+    Ok(format!(
+        "ARX: A {:.6e}  B {:.6e}  C {:.6}  D {:.6}  (T = {} s)\n\
+         G(s) = ({:.6} s + {:.6}) / (s^2 + {:.6} s + {:.6})\n\
+         held-out {} samples, free run: ARX RE {:.4} % RMSE {:.4e}; continuous RE {:.4} % RMSE {:.4e}\n\
+         wrote {}\n",
+        fit.arx.a,
+        fit.arx.b,
+        fit.arx.c,
+        fit.arx.d,
+        fit.arx.dt_s,
+        g.num[0],
+        g.num[1],
+        g.den[1],
+        g.den[2],
+        m.samples,
+        m.re_pct,
+        m.rmse,
+        mc.re_pct,
+        mc.rmse,
+        args.out.display()
+    ))
+}
+
+/// Measured vs model outputs over time into an SVG.
+fn time_plot(
+    path: &Path,
+    title: &str,
+    t: &[f64],
+    measured: &[f64],
+    models: &[(&str, &[f64])],
+) -> anyhow::Result<()> {
+    let series = |label: &str, k: usize, v: &[f64]| Curve {
+        label: label.into(),
+        color: PALETTE[k % PALETTE.len()],
+        points: t.iter().copied().zip(v.iter().copied()).collect(),
+    };
+    let mut curves = vec![series("measured", 0, measured)];
+    curves.extend(
+        models
+            .iter()
+            .enumerate()
+            .map(|(k, (label, v))| series(label, k + 1, v)),
+    );
+    let panel = Panel {
+        title: "measured vs model".into(),
+        x_label: "t (s)".into(),
+        y_label: "output".into(),
+        curves,
+    };
+    write_svg(path, title, &[panel])
 }

@@ -6,6 +6,7 @@
 //! - [`metrics`]: RE %, RMSE, MAE and the checks every fit makes on its data.
 //! - [`progress`]: progress bars shown only on a terminal.
 
+pub mod arx;
 pub mod commands;
 pub mod excitation;
 pub mod frf;
