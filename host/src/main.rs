@@ -72,6 +72,8 @@ enum Identify {
     Frf(identify::FrfArgs),
     /// Closed inner loop by least-squares ARX, mapped to (a s + b)/(s^2 + c s + d) (seed 3).
     Arx(identify::ArxArgs),
+    /// Hysteresis: Prandtl–Ishlinskii vs BP vs GA-BP network, seed-5 metrics (seed 5).
+    Hysteresis(identify::HysteresisArgs),
 }
 
 fn main() -> ExitCode {
@@ -152,6 +154,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let summary = match method {
                 Identify::Frf(args) => identify::run_frf(&args)?,
                 Identify::Arx(args) => identify::run_arx(&args)?,
+                Identify::Hysteresis(args) => identify::run_hysteresis(&args)?,
             };
             print!("{summary}");
             Ok(())

@@ -1,6 +1,7 @@
 //! The `plantlab identify` methods of seeds 3, 4 and 5 as commands: arguments, reading the data
 //! files, running the fit, writing the model and the plots.
 
+use super::hysteresis::Study;
 use super::metrics::DataError;
 use super::{arx, frf};
 use crate::plot::{write_svg, Curve, Panel, PALETTE};
@@ -240,4 +241,136 @@ fn time_plot(
         curves,
     };
     write_svg(path, title, &[panel])
+}
+
+/// `plantlab identify hysteresis`: PI vs BP vs GA-BP on a voltage → displacement record (seed 5).
+#[derive(Debug, clap::Args)]
+pub struct HysteresisArgs {
+    /// The record (CSV, or tab/whitespace-separated with or without a header).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Drive column: a header name or a 1-based number (counting non-empty columns).
+    #[arg(long)]
+    pub input: String,
+    /// Displacement column: a header name or a 1-based number.
+    #[arg(long)]
+    pub output: String,
+    /// Unit of the displacement column, for the table.
+    #[arg(long, default_value = "µm")]
+    pub unit: String,
+    /// Keep every N-th sample (the network's step T is N samples).
+    #[arg(long, default_value_t = 10)]
+    pub subsample: usize,
+    /// Fraction of the record, from its start, to train on; the rest is held out.
+    #[arg(long, default_value_t = 0.6)]
+    pub train_fraction: f64,
+    /// Play operators of the PI model.
+    #[arg(long, default_value_t = 10)]
+    pub operators: usize,
+    /// Levenberg–Marquardt epochs at most.
+    #[arg(long, default_value_t = 300)]
+    pub epochs: usize,
+    /// GA population (the seed's 200).
+    #[arg(long, default_value_t = 200)]
+    pub ga_population: usize,
+    /// GA generations (the seed's 80).
+    #[arg(long, default_value_t = 80)]
+    pub ga_generations: usize,
+    /// Seed of the random initial weights and of the GA.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the PI model as TOML (`kind = "prandtl_ishlinskii"`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write the scores as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Plot measured vs models (free run) into this SVG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// A column by header name or 1-based number.
+fn column<'t>(table: &'t Table, spec: &str) -> Result<&'t [f64], TableError> {
+    match spec.parse::<usize>() {
+        Ok(k) if k >= 1 => table.column_at(k - 1),
+        _ => table.column(spec),
+    }
+}
+
+/// The PI model as written to TOML.
+#[derive(serde::Serialize)]
+#[serde(tag = "kind", rename = "prandtl_ishlinskii")]
+struct PiToml<'a> {
+    #[serde(flatten)]
+    model: &'a super::play::PrandtlIshlinskii,
+}
+
+/// Run `identify hysteresis`; returns the metrics table.
+pub fn run_hysteresis(args: &HysteresisArgs) -> anyhow::Result<String> {
+    let table = Table::read(&args.data)?;
+    let (u, y) = (column(&table, &args.input)?, column(&table, &args.output)?);
+    let study = Study {
+        subsample: args.subsample,
+        train_fraction: args.train_fraction,
+        operators: args.operators,
+        lm: super::bp::Lm {
+            max_epochs: args.epochs,
+            ..super::bp::Lm::default()
+        },
+        ga: super::ga::Ga {
+            population: args.ga_population,
+            generations: args.ga_generations,
+            seed: args.seed,
+            ..super::ga::Ga::default()
+        },
+        seed: args.seed,
+        ..Study::default()
+    };
+    let result = study
+        .run(u, y)
+        .with_context(|| table.path.display().to_string())?;
+    if let Some(path) = &args.out {
+        write_text(path, &toml::to_string(&PiToml { model: &result.pi })?)?;
+    }
+    if let Some(path) = &args.json {
+        write_text(path, &serde_json::to_string_pretty(&result.scores)?)?;
+    }
+    if let Some(path) = &args.plot {
+        let (_, measured, runs) = &result.curves;
+        let t: Vec<f64> = (0..measured.len()).map(|i| i as f64).collect();
+        let models: Vec<(&str, &[f64])> = result
+            .scores
+            .iter()
+            .zip(runs)
+            .map(|(s, r)| (s.model.as_str(), r.as_slice()))
+            .collect();
+        time_plot(path, "hysteresis models, free run", &t, measured, &models)?;
+    }
+    let mut text = result.table(&args.unit);
+    for (name, fit) in [("BP", &result.bp), ("GA-BP", &result.ga_bp)] {
+        text.push_str(&format!(
+            "{name}: {} LM epochs, training MSE {:.3e} (normalised){}\n",
+            fit.training.epochs,
+            fit.training.mse,
+            if fit.training.converged {
+                ", goal met"
+            } else {
+                ", goal 1e-7 not met"
+            }
+        ));
+    }
+    if let Some(ga) = &result.ga_bp.ga {
+        text.push_str(&format!(
+            "GA: {} evaluations, best MSE {:.3e}{}\n",
+            ga.evaluations,
+            ga.cost,
+            if ga.converged {
+                ""
+            } else {
+                " (stopped by the generation budget)"
+            }
+        ));
+    }
+    Ok(text)
 }

@@ -4,14 +4,24 @@
 //! - [`excitation`]: steps, chirps, random-phase multisines, PRBS.
 //! - [`ga`]: the real-coded genetic algorithm of seeds 4 and 5.
 //! - [`metrics`]: RE %, RMSE, MAE and the checks every fit makes on its data.
+//! - [`frf`]: 2nd-order transfer function from frequency-response data (seed 5).
+//! - [`arx`]: closed-loop least-squares ARX and its continuous form (seed 3).
+//! - [`play`]: Prandtl–Ishlinskii play-operator model and its inverse (seed 5).
+//! - [`bp`]: BP-network hysteresis model trained by Levenberg–Marquardt (seed 5).
+//! - [`hysteresis`]: the seed-5 study, PI vs BP vs GA-BP with RE %, RMSE, MAE.
+//! - [`transfer_function`]: continuous transfer functions, TOML form, ZOH simulation.
+//! - [`commands`]: the `plantlab identify` commands of seeds 3 and 5.
 //! - [`progress`]: progress bars shown only on a terminal.
 
 pub mod arx;
+pub mod bp;
 pub mod commands;
 pub mod excitation;
 pub mod frf;
 pub mod ga;
+pub mod hysteresis;
 pub mod metrics;
+pub mod play;
 pub mod progress;
 pub mod search_space;
 pub mod transfer_function;
