@@ -8,6 +8,7 @@
 //! - [`arx`]: closed-loop least-squares ARX and its continuous form (seed 3).
 //! - [`play`]: Prandtl–Ishlinskii play-operator model and its inverse (seed 5).
 //! - [`bp`]: BP-network hysteresis model trained by Levenberg–Marquardt (seed 5).
+//! - [`ship`]: heave–pitch matrices of the planing hull, GA vs least squares (seed 4).
 //! - [`hysteresis`]: the seed-5 study, PI vs BP vs GA-BP with RE %, RMSE, MAE.
 //! - [`transfer_function`]: continuous transfer functions, TOML form, ZOH simulation.
 //! - [`commands`]: the `plantlab identify` commands of seeds 3 and 5.
@@ -24,4 +25,5 @@ pub mod metrics;
 pub mod play;
 pub mod progress;
 pub mod search_space;
+pub mod ship;
 pub mod transfer_function;

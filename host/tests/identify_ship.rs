@@ -1,0 +1,71 @@
+//! Seed-4 heave–pitch identification on data simulated from known matrices (the seed's Table 7),
+//! with the seed's train/validation split: GA on simulation error vs equation-error least
+//! squares.
+
+use indicatif::ProgressBar;
+use plantlab_host::identify::ga::Ga;
+use plantlab_host::identify::ship::{self, Experiment, HeavePitch};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+const DT: f64 = 0.02;
+
+/// The seed's tests through the known hull, 3 % sensor noise on heave and pitch.
+fn experiments(tests: &[usize]) -> Vec<Experiment> {
+    let truth = HeavePitch::seed4();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    tests
+        .iter()
+        .map(|&test| {
+            let u = ship::plan_input(test, 6.0, DT).unwrap();
+            let (mut heave, mut pitch) = truth.simulate(&u, DT);
+            for v in [&mut heave, &mut pitch] {
+                let rms = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+                let noise = Normal::new(0.0, 0.03 * rms).unwrap();
+                for x in v.iter_mut() {
+                    *x += noise.sample(&mut rng);
+                }
+            }
+            Experiment {
+                test,
+                u,
+                heave,
+                pitch,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn ga_beats_least_squares_on_the_seed_split() {
+    let train = experiments(&ship::TRAINING);
+    let val = experiments(&ship::VALIDATION);
+    let ga = Ga {
+        population: 60,
+        generations: 40,
+        seed: 4,
+        ..Ga::default()
+    };
+    let search = ship::ShipSearch {
+        ga,
+        spread: 0.5,
+        smoothing: 5,
+    };
+    let fit = ship::identify(&train, &val, DT, &search, &ProgressBar::hidden()).unwrap();
+    println!(
+        "{:?}\n{:?}\n{:?} {:?} {:?}",
+        fit.least_squares, fit.ga, fit.training_total, fit.validation, fit.optimum.evaluations
+    );
+    let (ga_total, ls_total) = fit.training_total;
+    // Measured: training total GA 0.0247 vs LS 0.0484; validation 0.0031 vs 0.0058 (test 8),
+    // 0.0032 vs 0.0060 (test 13); the noise floor is 2·0.03² = 0.0018 per test.
+    assert!(ga_total < 0.75 * ls_total, "{ga_total} vs {ls_total}");
+    for (test, g, l) in &fit.validation {
+        assert!(*g < 0.8 * l && *g < 0.006, "test {test}: GA {g} vs LS {l}");
+    }
+    // Least squares without the prefilter: differencing the noise ruins it.
+    let raw = ship::least_squares(&train, DT, 1).unwrap();
+    let raw_total: f64 = train.iter().map(|e| raw.objective(e, DT)).sum();
+    assert!(raw_total > 10.0 * ls_total, "{raw_total} vs {ls_total}");
+    assert!(fit.ga.is_stable());
+}
