@@ -6,8 +6,9 @@ use plantlab_host::identify::frf;
 use plantlab_host::identify::transfer_function::TransferFunction;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
-use std::path::PathBuf;
-use std::process::Command;
+mod common;
+use common::plantlab;
+use std::path::{Path, PathBuf};
 
 const DT: f64 = 1e-3;
 
@@ -61,21 +62,19 @@ fn sine_sweep_with_noise_recovers_the_seed_model() {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("plantlab-frf-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::scratch("frf", name)
 }
 
-fn plantlab(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_plantlab"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+/// `identify frf` on `data` writing `out`, plus `extra` arguments.
+fn fit_cli(data: &Path, out: &Path, extra: &[&str]) -> (i32, String, String) {
+    let mut args = vec!["identify", "frf", "--data", data.to_str().unwrap()];
+    args.extend(["--out", out.to_str().unwrap()]);
+    args.extend(extra);
+    plantlab(&args)
+}
+
+fn read_model(path: &Path) -> TransferFunction {
+    toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
@@ -95,20 +94,10 @@ fn cli_fits_stepped_sine_bode_points_and_sweep_records() {
     std::fs::write(&data, bode).unwrap();
     let out = tmp("g.toml");
     let svg = tmp("bode.svg");
-    let (code, stdout, err) = plantlab(&[
-        "identify",
-        "frf",
-        "--data",
-        data.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--plot",
-        svg.to_str().unwrap(),
-    ]);
+    let (code, stdout, err) = fit_cli(&data, &out, &["--plot", svg.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("held-out points"), "{stdout}");
-    let model: TransferFunction = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    assert_close(&model, [0.02, 0.05, 0.01]);
+    assert_close(&read_model(&out), [0.02, 0.05, 0.01]);
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
 
     let (u, y) = sweep_record(3);
@@ -118,19 +107,9 @@ fn cli_fits_stepped_sine_bode_points_and_sweep_records() {
     }
     let data = tmp("sweep.csv");
     std::fs::write(&data, csv).unwrap();
-    let (code, _, err) = plantlab(&[
-        "identify",
-        "frf",
-        "--data",
-        data.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--segment",
-        "8192",
-    ]);
+    let (code, _, err) = fit_cli(&data, &out, &[]);
     assert_eq!(code, 0, "{err}");
-    let model: TransferFunction = toml::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    assert_close(&model, [0.02, 0.05, 0.01]);
+    assert_close(&read_model(&out), [0.005, 0.01, 0.002]);
 }
 
 #[test]
@@ -160,14 +139,7 @@ fn cli_bad_data_is_exit_2_naming_the_place() {
     for (name, text, want) in cases {
         let data = tmp(name);
         std::fs::write(&data, text).unwrap();
-        let (code, _, err) = plantlab(&[
-            "identify",
-            "frf",
-            "--data",
-            data.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let (code, _, err) = fit_cli(&data, &out, &[]);
         assert_eq!(code, 2, "{name}: {err}");
         assert!(err.contains(want), "{name}: {err}");
         assert!(err.contains(name), "{name}: {err}");

@@ -185,7 +185,7 @@ pub fn run_arx(args: &ArxArgs) -> anyhow::Result<String> {
         time_plot(
             svg,
             "closed inner loop, held-out part",
-            &t[held.clone()],
+            ("t (s)", &t[held.clone()]),
             &y[held.clone()],
             &[("model", &model[held])],
         )?;
@@ -214,11 +214,11 @@ pub fn run_arx(args: &ArxArgs) -> anyhow::Result<String> {
     ))
 }
 
-/// Measured vs model outputs over time into an SVG.
+/// Measured vs model outputs against `(label, x)` (time or sample) into an SVG.
 fn time_plot(
     path: &Path,
     title: &str,
-    t: &[f64],
+    (x_label, t): (&str, &[f64]),
     measured: &[f64],
     models: &[(&str, &[f64])],
 ) -> anyhow::Result<()> {
@@ -236,7 +236,7 @@ fn time_plot(
     );
     let panel = Panel {
         title: "measured vs model".into(),
-        x_label: "t (s)".into(),
+        x_label: x_label.into(),
         y_label: "output".into(),
         curves,
     };
@@ -338,14 +338,15 @@ pub fn run_hysteresis(args: &HysteresisArgs) -> anyhow::Result<String> {
     }
     if let Some(path) = &args.plot {
         let (_, measured, runs) = &result.curves;
-        let t: Vec<f64> = (0..measured.len()).map(|i| i as f64).collect();
+        let k: Vec<f64> = (0..measured.len()).map(|i| i as f64).collect();
         let models: Vec<(&str, &[f64])> = result
             .scores
             .iter()
             .zip(runs)
             .map(|(s, r)| (s.model.as_str(), r.as_slice()))
             .collect();
-        time_plot(path, "hysteresis models, free run", &t, measured, &models)?;
+        let x = ("sample (after subsampling)", k.as_slice());
+        time_plot(path, "hysteresis models, free run", x, measured, &models)?;
     }
     let mut text = result.table(&args.unit);
     for (name, fit) in [("BP", &result.bp), ("GA-BP", &result.ga_bp)] {
