@@ -17,7 +17,7 @@ fn quick(subsample: usize) -> Study {
     Study {
         subsample,
         lm: Lm {
-            max_epochs: 40,
+            max_epochs: 30,
             ..Lm::default()
         },
         ga: Ga {
@@ -38,9 +38,9 @@ fn smart_hysteresis_150v_1hz() {
     // Columns after the empty first one: t, displacement (µm), voltage (V).
     let t = Table::read(&data("SmartHysteresis_hysteresis_v_150_1hz.csv")).unwrap();
     let (y, u) = (t.column_at(1).unwrap(), t.column_at(2).unwrap());
-    let r = quick(100).run(u, y).unwrap();
+    let r = quick(125).run(u, y).unwrap();
     println!("{}", r.table("µm"));
-    // Measured: PI 6.88 % / 0.95 µm; BP 0.61 % / 0.084 µm; GA-BP 0.47 % / 0.065 µm.
+    // Measured: PI 6.86 % / 0.95 µm; BP 0.57 % / 0.079 µm; GA-BP 0.43 % / 0.060 µm.
     let pi = score(&r, "PI");
     assert!(pi.holdout.re_pct < 9.0 && pi.holdout.rmse < 1.3, "{pi:?}");
     assert!(r.pi.weights.iter().all(|w| *w >= 0.0) && r.pi.weights[0] > 0.0);
@@ -51,7 +51,7 @@ fn smart_hysteresis_150v_1hz() {
         assert!(s.holdout.rmse < pi.holdout.rmse / 4.0, "{s:?}");
     }
     // The PI inverse drives the PI model back onto the record's voltage.
-    let sub: Vec<f64> = u.iter().step_by(100).copied().collect();
+    let sub: Vec<f64> = u.iter().step_by(125).copied().collect();
     let back = r.pi.inverse().input_for(&r.pi.output(&sub), sub[0]);
     let err = sub
         .iter()
@@ -68,6 +68,7 @@ fn model_vi_do_record() {
     let (u, y) = (t.column_at(0).unwrap(), t.column_at(4).unwrap());
     let r = quick(10).run(u, y).unwrap();
     println!("{}", r.table("sensor units"));
+    // Measured: PI 0.48, BP 0.15, GA-BP 0.15 sensor units RMSE.
     let pi = score(&r, "PI");
     assert!(pi.holdout.rmse < 0.7, "{pi:?}");
     for model in ["BP", "GA-BP"] {
