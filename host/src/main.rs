@@ -74,6 +74,8 @@ enum Identify {
     Arx(identify::ArxArgs),
     /// Hysteresis: Prandtl–Ishlinskii vs BP vs GA-BP network, seed-5 metrics (seed 5).
     Hysteresis(identify::HysteresisArgs),
+    /// Ship heave–pitch matrices, GA vs least squares on the seed's split (seed 4).
+    Ship(identify::ShipArgs),
 }
 
 fn main() -> ExitCode {
@@ -155,6 +157,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 Identify::Frf(args) => identify::run_frf(&args)?,
                 Identify::Arx(args) => identify::run_arx(&args)?,
                 Identify::Hysteresis(args) => identify::run_hysteresis(&args)?,
+                Identify::Ship(args) => identify::run_ship(&args)?,
             };
             print!("{summary}");
             Ok(())

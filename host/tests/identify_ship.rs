@@ -2,6 +2,8 @@
 //! with the seed's train/validation split: GA on simulation error vs equation-error least
 //! squares.
 
+mod common;
+
 use indicatif::ProgressBar;
 use plantlab_host::identify::ga::Ga;
 use plantlab_host::identify::ship::{self, Experiment, HeavePitch};
@@ -68,4 +70,56 @@ fn ga_beats_least_squares_on_the_seed_split() {
     let raw_total: f64 = train.iter().map(|e| raw.objective(e, DT)).sum();
     assert!(raw_total > 10.0 * ls_total, "{raw_total} vs {ls_total}");
     assert!(fit.ga.is_stable());
+}
+
+fn plan_csv(tests: &[usize]) -> String {
+    let mut csv = String::from("test,t,u,heave,pitch\n");
+    for e in experiments(tests) {
+        for k in 0..e.u.len() {
+            let t = k as f64 * DT;
+            let (test, u, z, th) = (e.test, e.u[k], e.heave[k], e.pitch[k]);
+            csv.push_str(&format!("{test},{t},{u},{z},{th}\n"));
+        }
+    }
+    csv
+}
+
+#[test]
+fn cli_prints_ga_vs_least_squares_and_names_a_missing_test() {
+    let data = common::scratch("ship", "plan.csv");
+    let all: Vec<usize> = (6..=15).collect();
+    std::fs::write(&data, plan_csv(&all)).unwrap();
+    let out = common::scratch("ship", "hull.toml");
+    let (code, stdout, err) = common::plantlab(&[
+        "identify".as_ref(),
+        "ship".as_ref(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--ga-population".as_ref(),
+        "20".as_ref(),
+        "--ga-generations".as_ref(),
+        "3".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        stdout.contains("validation test 8") && stdout.contains("validation test 13"),
+        "{stdout}"
+    );
+    let toml_text = std::fs::read_to_string(&out).unwrap();
+    assert!(toml_text.contains("kind = \"heave_pitch\""), "{toml_text}");
+
+    std::fs::write(&data, plan_csv(&[6, 7, 8, 9, 10, 11, 12, 14, 15])).unwrap();
+    let (code, _, err) = common::plantlab(&[
+        "identify".as_ref(),
+        "ship".as_ref(),
+        "--data".as_ref(),
+        data.as_os_str(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("plan.csv") && err.contains("test 13: 0 samples"),
+        "{err}"
+    );
 }

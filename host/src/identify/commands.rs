@@ -3,7 +3,8 @@
 
 use super::hysteresis::Study;
 use super::metrics::DataError;
-use super::{arx, frf};
+use super::progress;
+use super::{arx, frf, ship};
 use crate::plot::{write_svg, Curve, Panel, PALETTE};
 use crate::table::{Table, TableError};
 use anyhow::Context;
@@ -373,5 +374,139 @@ pub fn run_hysteresis(args: &HysteresisArgs) -> anyhow::Result<String> {
             }
         ));
     }
+    Ok(text)
+}
+
+/// `plantlab identify ship`: heave–pitch matrices by GA vs least squares (seed 4).
+#[derive(Debug, clap::Args)]
+pub struct ShipArgs {
+    /// CSV with `test,t,u,heave,pitch` (test number 1–15 of the seed's plan; stroke as a
+    /// fraction of the maximum; heave m; pitch rad), uniformly sampled within each test. Tests
+    /// 6, 7, 9, 10, 11, 12, 14, 15 train, 8 and 13 validate.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// GA population (the seed's 200).
+    #[arg(long, default_value_t = 200)]
+    pub ga_population: usize,
+    /// GA generations (the seed's 80).
+    #[arg(long, default_value_t = 80)]
+    pub ga_generations: usize,
+    /// Seed of the GA.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Half-width of the GA's box per entry, as a multiple of |least squares| + 1.
+    #[arg(long, default_value_t = 0.5)]
+    pub spread: f64,
+    /// Moving-average width of the least-squares prefilter, samples.
+    #[arg(long, default_value_t = 5)]
+    pub smoothing: usize,
+    /// Write the GA model as TOML (`kind = "heave_pitch"`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// The heave–pitch model as written to TOML.
+#[derive(serde::Serialize)]
+#[serde(tag = "kind", rename = "heave_pitch")]
+struct HeavePitchToml<'a> {
+    #[serde(flatten)]
+    model: &'a ship::HeavePitch,
+}
+
+/// Split a `test,t,u,heave,pitch` table into the seed's training and validation experiments,
+/// and the sample period.
+fn ship_experiments(
+    table: &Table,
+) -> Result<(Vec<ship::Experiment>, Vec<ship::Experiment>, f64), anyhow::Error> {
+    let tests = table.column("test")?;
+    let cols = [
+        table.column("t")?,
+        table.column("u")?,
+        table.column("heave")?,
+        table.column("pitch")?,
+    ];
+    let pick = |wanted: &[usize]| -> Result<Vec<ship::Experiment>, DataError> {
+        wanted
+            .iter()
+            .map(|&test| {
+                let rows: Vec<usize> = (0..tests.len())
+                    .filter(|&i| tests[i] == test as f64)
+                    .collect();
+                if rows.len() < 10 {
+                    return Err(DataError::TooFewSamples {
+                        place: format!("test {test}"),
+                        found: rows.len(),
+                        need: 10,
+                    });
+                }
+                let col = |j: usize| rows.iter().map(|&i| cols[j][i]).collect::<Vec<f64>>();
+                Ok(ship::Experiment {
+                    test,
+                    u: col(1),
+                    heave: col(2),
+                    pitch: col(3),
+                })
+            })
+            .collect()
+    };
+    let training = pick(&ship::TRAINING)?;
+    let validation = pick(&ship::VALIDATION)?;
+    let first: Vec<usize> = (0..tests.len()).filter(|&i| tests[i] == 6.0).collect();
+    let dt = (cols[0][first[1]] - cols[0][first[0]]).abs();
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(DataError::Setting {
+            field: "t",
+            reason: format!(
+                "line {}: test 6 does not advance in time",
+                table.lines[first[1]]
+            ),
+        }
+        .into());
+    }
+    Ok((training, validation, dt))
+}
+
+/// Run `identify ship`; returns the GA vs least-squares table.
+pub fn run_ship(args: &ShipArgs) -> anyhow::Result<String> {
+    let table = Table::read(&args.data)?;
+    let (training, validation, dt) =
+        ship_experiments(&table).with_context(|| table.path.display().to_string())?;
+    let search = ship::ShipSearch {
+        ga: super::ga::Ga {
+            population: args.ga_population,
+            generations: args.ga_generations,
+            seed: args.seed,
+            ..super::ga::Ga::default()
+        },
+        spread: args.spread,
+        smoothing: args.smoothing,
+    };
+    let bar = progress::bar(0, "GA");
+    let fit = ship::identify(&training, &validation, dt, &search, &bar)
+        .with_context(|| table.path.display().to_string())?;
+    if let Some(path) = &args.out {
+        write_text(path, &toml::to_string(&HeavePitchToml { model: &fit.ga })?)?;
+    }
+    let mut text = format!(
+        "objective (normalised heave + pitch MSE)      GA          LS\n\
+         training total (tests 6,7,9,10,11,12,14,15) {:>10.4} {:>11.4}\n",
+        fit.training_total.0, fit.training_total.1
+    );
+    for (test, g, l) in &fit.validation {
+        text.push_str(&format!("validation test {test:<29}{g:>10.4} {l:>11.4}\n"));
+    }
+    for (name, m) in [("GA", &fit.ga), ("LS", &fit.least_squares)] {
+        let v: Vec<String> = m.to_vec().iter().map(|x| format!("{x:.3}")).collect();
+        text.push_str(&format!("{name}: a1..a8, b1, b2 = {}\n", v.join(", ")));
+    }
+    text.push_str(&format!(
+        "GA: {} evaluations{}\n",
+        fit.optimum.evaluations,
+        if fit.optimum.converged {
+            ", stalled (converged)"
+        } else {
+            ", generation budget spent"
+        }
+    ));
     Ok(text)
 }
