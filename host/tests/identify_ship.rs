@@ -50,20 +50,16 @@ fn ga_beats_least_squares_on_the_seed_split() {
     };
     let search = ship::ShipSearch {
         ga,
-        spread: 0.5,
+        spread: 0.2,
         smoothing: 5,
     };
     let fit = ship::identify(&train, &val, DT, &search, &ProgressBar::hidden()).unwrap();
-    println!(
-        "{:?}\n{:?}\n{:?} {:?} {:?}",
-        fit.least_squares, fit.ga, fit.training_total, fit.validation, fit.optimum.evaluations
-    );
     let (ga_total, ls_total) = fit.training_total;
-    // Measured: training total GA 0.0247 vs LS 0.0484; validation 0.0031 vs 0.0058 (test 8),
-    // 0.0032 vs 0.0060 (test 13); the noise floor is 2·0.03² = 0.0018 per test.
-    assert!(ga_total < 0.75 * ls_total, "{ga_total} vs {ls_total}");
+    // Measured: training total GA 0.0179 vs LS 0.0484; validation 0.0020 vs 0.0058 (test 8),
+    // 0.0023 vs 0.0060 (test 13); the noise floor is 2·0.03² = 0.0018 per test.
+    assert!(ga_total < 0.5 * ls_total, "{ga_total} vs {ls_total}");
     for (test, g, l) in &fit.validation {
-        assert!(*g < 0.8 * l && *g < 0.006, "test {test}: GA {g} vs LS {l}");
+        assert!(*g < 0.6 * l && *g < 0.0035, "test {test}: GA {g} vs LS {l}");
     }
     // Least squares without the prefilter: differencing the noise ruins it.
     let raw = ship::least_squares(&train, DT, 1).unwrap();

@@ -395,7 +395,7 @@ pub struct ShipArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Half-width of the GA's box per entry, as a multiple of |least squares| + 1.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.2)]
     pub spread: f64,
     /// Moving-average width of the least-squares prefilter, samples.
     #[arg(long, default_value_t = 5)]
