@@ -417,6 +417,37 @@ mod tests {
     }
 
     #[test]
+    fn seeds_reproduce_and_vary_the_signals() {
+        let ms = |seed| {
+            Multisine {
+                period_samples: 128,
+                dt_s: 1e-3,
+                f_min_hz: 10.0,
+                f_max_hz: 200.0,
+                rms: 1.0,
+                lines: LineSelection::RandomOdd { group: 4 },
+                seed,
+            }
+            .generate()
+            .unwrap()
+        };
+        assert_eq!(ms(3), ms(3));
+        assert_ne!(ms(3).samples, ms(4).samples);
+        let prbs = |seed| {
+            Prbs {
+                order: 7,
+                samples_per_bit: 1,
+                amplitude: 1.0,
+                seed,
+            }
+            .samples(1)
+            .unwrap()
+        };
+        assert_eq!(prbs(9), prbs(9));
+        assert_ne!(prbs(9), prbs(10));
+    }
+
+    #[test]
     fn steps_hold_each_level() {
         assert_eq!(steps(&[0.0, 1.0], 2).unwrap(), [0.0, 0.0, 1.0, 1.0]);
         assert_eq!(steps(&[], 2).unwrap_err().field, "levels");

@@ -327,6 +327,18 @@ mod tests {
 
     proptest::proptest! {
         #[test]
+        fn result_stays_inside_the_bounds(lo in -10.0f64..0.0, width in 0.1f64..5.0, seed in 0u64..100) {
+            // The unconstrained minimum (0.5 per axis) may lie outside the box.
+            let b = Bounds::new([("x", lo, lo + width), ("y", lo + 1.0, lo + 1.0 + width)]).unwrap();
+            let ga = Ga { population: 20, generations: 5, seed, ..Ga::default() };
+            let o = ga.minimise(&b, sphere, &[vec![100.0, -100.0]], &ProgressBar::hidden()).unwrap();
+            for (x, (l, h)) in o.x.iter().zip(b.lo.iter().zip(&b.hi)) {
+                proptest::prop_assert!(l <= x && x <= h);
+            }
+            proptest::prop_assert_eq!(o.cost, sphere(&o.x));
+        }
+
+        #[test]
         fn weights_favour_lower_costs(costs in proptest::collection::vec(0.0f64..1e6, 2..50)) {
             let w = roulette_weights(&costs);
             for i in 0..costs.len() {
