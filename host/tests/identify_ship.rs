@@ -118,4 +118,16 @@ fn cli_prints_ga_vs_least_squares_and_names_a_missing_test() {
         err.contains("plan.csv") && err.contains("test 13: 0 samples"),
         "{err}"
     );
+
+    std::fs::write(&data, plan_csv(&all)).unwrap();
+    let (code, _, err) = common::plantlab(&[
+        "identify".as_ref(),
+        "ship".as_ref(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--spread".as_ref(),
+        "0".as_ref(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("bounds of `a1`"), "{err}");
 }

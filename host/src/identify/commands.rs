@@ -63,6 +63,17 @@ fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// Where a linear fit writes its model and plot.
+#[derive(Debug, clap::Args)]
+pub struct LinearModelOutput {
+    /// Where to write the continuous model (TOML, `kind = "transfer_function"`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also plot measured vs model (Bode for `frf`, held-out time response for `arx`) as SVG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
 /// `plantlab identify frf`: a 2nd-order transfer function from frequency-response data.
 #[derive(Debug, clap::Args)]
 pub struct FrfArgs {
@@ -74,12 +85,9 @@ pub struct FrfArgs {
     /// whole record is one DFT (a sweep or stepped sines from rest, ringing down at the end).
     #[arg(long)]
     pub segment: Option<usize>,
-    /// Where to write the model (TOML, `kind = "transfer_function"`).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Also draw the Bode plot, measured vs model, into this SVG.
-    #[arg(long)]
-    pub plot: Option<PathBuf>,
+    /// Where the model and its plot go.
+    #[command(flatten)]
+    pub output: LinearModelOutput,
 }
 
 /// Run `identify frf`; returns the summary to print.
@@ -97,8 +105,8 @@ pub fn run_frf(args: &FrfArgs) -> anyhow::Result<String> {
     }
     .with_context(|| table.path.display().to_string())?;
     let fit = frf::fit_second_order(&points).with_context(|| table.path.display().to_string())?;
-    write_text(&args.out, &toml::to_string(&fit.model)?)?;
-    if let Some(svg) = &args.plot {
+    write_text(&args.output.out, &toml::to_string(&fit.model)?)?;
+    if let Some(svg) = &args.output.plot {
         bode_plot(svg, &points, &fit.model)?;
     }
     Ok(format!(
@@ -115,7 +123,7 @@ pub fn run_frf(args: &FrfArgs) -> anyhow::Result<String> {
         fit.holdout_mag_db_rms,
         fit.holdout_phase_deg_rms,
         fit.holdout_re_pct,
-        args.out.display()
+        args.output.out.display()
     ))
 }
 
@@ -164,12 +172,9 @@ pub struct ArxArgs {
     /// Fraction of the record, at its end, held out to judge the model.
     #[arg(long, default_value_t = 0.3)]
     pub holdout: f64,
-    /// Where to write the continuous model (TOML, `kind = "transfer_function"`).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Also plot measured vs model output on the held-out part into this SVG.
-    #[arg(long)]
-    pub plot: Option<PathBuf>,
+    /// Where the model and its plot go.
+    #[command(flatten)]
+    pub output: LinearModelOutput,
 }
 
 /// Run `identify arx`; returns the summary to print.
@@ -179,8 +184,8 @@ pub fn run_arx(args: &ArxArgs) -> anyhow::Result<String> {
     let fit = sample_period_s(&table, t)
         .and_then(|dt| arx::identify(u, y, dt, args.holdout))
         .with_context(|| table.path.display().to_string())?;
-    write_text(&args.out, &toml::to_string(&fit.continuous)?)?;
-    if let Some(svg) = &args.plot {
+    write_text(&args.output.out, &toml::to_string(&fit.continuous)?)?;
+    if let Some(svg) = &args.output.plot {
         let model = fit.continuous.simulate(u, fit.arx.dt_s)?;
         let held = fit.train_samples..u.len();
         time_plot(
@@ -211,7 +216,7 @@ pub fn run_arx(args: &ArxArgs) -> anyhow::Result<String> {
         m.rmse,
         mc.re_pct,
         mc.rmse,
-        args.out.display()
+        args.output.out.display()
     ))
 }
 
@@ -500,12 +505,13 @@ pub fn run_ship(args: &ShipArgs) -> anyhow::Result<String> {
         text.push_str(&format!("{name}: a1..a8, b1, b2 = {}\n", v.join(", ")));
     }
     text.push_str(&format!(
-        "GA: {} evaluations{}\n",
+        "GA: {} evaluations, best cost {:.4e}{}\n",
         fit.optimum.evaluations,
+        fit.optimum.cost,
         if fit.optimum.converged {
             ", stalled (converged)"
         } else {
-            ", generation budget spent"
+            ", generation budget spent before it stalled"
         }
     ));
     Ok(text)
