@@ -61,6 +61,34 @@ fn sine_sweep_with_noise_recovers_the_seed_model() {
     }
 }
 
+#[test]
+fn welch_on_a_periodic_multisine_recovers_the_seed_model() {
+    use plantlab_host::identify::excitation::{LineSelection, Multisine};
+    let period = Multisine {
+        period_samples: 4096,
+        dt_s: DT,
+        f_min_hz: 0.5,
+        f_max_hz: 40.0,
+        rms: 1.0,
+        lines: LineSelection::Full,
+        seed: 11,
+    }
+    .generate()
+    .unwrap();
+    let u: Vec<f64> = period
+        .samples
+        .iter()
+        .copied()
+        .cycle()
+        .take(4096 * 12)
+        .collect();
+    let y = seed5().simulate(&u, DT).unwrap();
+    // Drop the first two periods (transient), then Welch over whole periods.
+    let points = frf::estimate(&u[8192..], &y[8192..], DT, Some(4096)).unwrap();
+    let fit = frf::fit_second_order(&points).unwrap();
+    assert_close(&fit.model, [0.01, 0.03, 0.005]);
+}
+
 fn tmp(name: &str) -> PathBuf {
     common::scratch("frf", name)
 }
