@@ -188,13 +188,14 @@ pub fn run_arx(args: &ArxArgs) -> anyhow::Result<String> {
     if let Some(svg) = &args.output.plot {
         let model = fit.continuous.simulate(u, fit.arx.dt_s)?;
         let held = fit.train_samples..u.len();
-        time_plot(
-            svg,
-            "closed inner loop, held-out part",
+        let panel = comparison_panel(
+            "measured vs model",
             ("t (s)", &t[held.clone()]),
+            "output",
             &y[held.clone()],
             &[("model", &model[held])],
-        )?;
+        );
+        write_svg(svg, "closed inner loop, held-out part", &[panel])?;
     }
     let (g, m, mc) = (&fit.continuous, fit.holdout, fit.holdout_continuous);
     Ok(format!(
@@ -220,18 +221,18 @@ pub fn run_arx(args: &ArxArgs) -> anyhow::Result<String> {
     ))
 }
 
-/// Measured vs model outputs against `(label, x)` (time or sample) into an SVG.
-fn time_plot(
-    path: &Path,
+/// A panel of the measured output and each model's against `(label, x)`.
+fn comparison_panel(
     title: &str,
-    (x_label, t): (&str, &[f64]),
+    (x_label, x): (&str, &[f64]),
+    y_label: &str,
     measured: &[f64],
     models: &[(&str, &[f64])],
-) -> anyhow::Result<()> {
+) -> Panel {
     let series = |label: &str, k: usize, v: &[f64]| Curve {
         label: label.into(),
         color: PALETTE[k % PALETTE.len()],
-        points: t.iter().copied().zip(v.iter().copied()).collect(),
+        points: x.iter().copied().zip(v.iter().copied()).collect(),
     };
     let mut curves = vec![series("measured", 0, measured)];
     curves.extend(
@@ -240,13 +241,12 @@ fn time_plot(
             .enumerate()
             .map(|(k, (label, v))| series(label, k + 1, v)),
     );
-    let panel = Panel {
-        title: "measured vs model".into(),
+    Panel {
+        title: title.into(),
         x_label: x_label.into(),
-        y_label: "output".into(),
+        y_label: y_label.into(),
         curves,
-    };
-    write_svg(path, title, &[panel])
+    }
 }
 
 /// `plantlab identify hysteresis`: PI vs BP vs GA-BP on a voltage → displacement record (seed 5).
@@ -343,16 +343,33 @@ pub fn run_hysteresis(args: &HysteresisArgs) -> anyhow::Result<String> {
         write_text(path, &serde_json::to_string_pretty(&result.scores)?)?;
     }
     if let Some(path) = &args.plot {
-        let (_, measured, runs) = &result.curves;
-        let k: Vec<f64> = (0..measured.len()).map(|i| i as f64).collect();
+        let (drive, measured, runs) = &result.curves;
+        let held = result.samples.0..measured.len();
+        let k: Vec<f64> = held.clone().map(|i| i as f64).collect();
         let models: Vec<(&str, &[f64])> = result
             .scores
             .iter()
             .zip(runs)
-            .map(|(s, r)| (s.model.as_str(), r.as_slice()))
+            .map(|(s, r)| (s.model.as_str(), &r[held.clone()]))
             .collect();
-        let x = ("sample (after subsampling)", k.as_slice());
-        time_plot(path, "hysteresis models, free run", x, measured, &models)?;
+        let y_label = format!("displacement ({})", args.unit);
+        let panels = [
+            comparison_panel(
+                "loops",
+                ("drive", &drive[held.clone()]),
+                &y_label,
+                &measured[held.clone()],
+                &models,
+            ),
+            comparison_panel(
+                "in time",
+                ("sample (after subsampling)", &k),
+                &y_label,
+                &measured[held],
+                &models,
+            ),
+        ];
+        write_svg(path, "hysteresis models, held-out part, free run", &panels)?;
     }
     let mut text = result.table(&args.unit);
     for (name, fit) in [("BP", &result.bp), ("GA-BP", &result.ga_bp)] {
