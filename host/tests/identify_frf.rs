@@ -163,6 +163,21 @@ fn cli_bad_data_is_exit_2_naming_the_place() {
             "line 4: 0.001 s does not increase",
         ),
         ("cols.csv", "a,b\n1,2\n", "no column `t`"),
+        (
+            "ragged.csv",
+            "t,u,y\n0,1,2\n0.001,2\n",
+            "ragged.csv:3: 2 columns, expected 3",
+        ),
+        (
+            "short.csv",
+            "t,u,y\n0,1,2\n0.001,2,3\n0.002,1,2\n",
+            "3 samples, need at least 16",
+        ),
+        (
+            "inf.csv",
+            "f_hz,magnitude,phase_deg\n1,inf,0\n",
+            "inf.csv:2:3: `inf`",
+        ),
     ];
     for (name, text, want) in cases {
         let data = tmp(name);
