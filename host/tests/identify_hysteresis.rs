@@ -65,10 +65,14 @@ fn smart_hysteresis_150v_1hz() {
 fn model_vi_do_record() {
     // Column 1: actuator voltage (V); column 5: capacitive sensor (displacement + offset).
     let t = Table::read(&data("Model_Vi_Do.dat")).unwrap();
-    let (u, y) = (t.column_at(0).unwrap(), t.column_at(4).unwrap());
+    // The first half of the record (20 periods) keeps the test quick.
+    let (u, y) = (
+        &t.column_at(0).unwrap()[..4000],
+        &t.column_at(4).unwrap()[..4000],
+    );
     let r = quick(10).run(u, y).unwrap();
     println!("{}", r.table("sensor units"));
-    // Measured: PI 0.48, BP 0.15, GA-BP 0.15 sensor units RMSE.
+    // Measured: PI 0.48, BP 0.14, GA-BP 0.11 sensor units RMSE.
     let pi = score(&r, "PI");
     assert!(pi.holdout.rmse < 0.7, "{pi:?}");
     for model in ["BP", "GA-BP"] {

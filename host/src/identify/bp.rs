@@ -37,10 +37,10 @@ impl Scale {
             half_span: (0.5 * (hi - lo)).max(1e-12),
         }
     }
-    fn to(&self, v: f64) -> f64 {
+    fn normalise(&self, v: f64) -> f64 {
         (v - self.centre) / self.half_span
     }
-    fn from(&self, v: f64) -> f64 {
+    fn denormalise(&self, v: f64) -> f64 {
         v * self.half_span + self.centre
     }
 }
@@ -95,14 +95,14 @@ fn forward(theta: &[f64], hidden: usize, x: &[f64; INPUTS], grad: Option<&mut [f
 
 /// Training samples: normalised inputs and targets.
 #[derive(Debug, Clone)]
-pub struct TrainingSet {
+pub(crate) struct TrainingSet {
     inputs: Vec<[f64; INPUTS]>,
     targets: Vec<f64>,
 }
 
 impl TrainingSet {
     /// Mean squared error (normalised units) of weights θ.
-    pub fn mse(&self, theta: &[f64], hidden: usize) -> f64 {
+    fn mse(&self, theta: &[f64], hidden: usize) -> f64 {
         self.inputs
             .iter()
             .zip(&self.targets)
@@ -146,7 +146,7 @@ pub struct Training {
 
 impl Lm {
     /// Train θ in place on `set`.
-    pub fn train(
+    pub(crate) fn train(
         &self,
         theta: &mut [f64],
         hidden: usize,
@@ -268,7 +268,7 @@ impl BpNetwork {
             inputs: (0..y.len())
                 .map(|t| network.inputs(x[t], u[t], y[t.saturating_sub(1)]))
                 .collect(),
-            targets: y.iter().map(|&v| output_scale.to(v)).collect(),
+            targets: y.iter().map(|&v| output_scale.normalise(v)).collect(),
         };
         let p = weight_count(hidden);
         let (mut theta, ga) = match initial {
@@ -300,12 +300,12 @@ impl BpNetwork {
 
     fn inputs(&self, x: f64, u: f64, y_prev: f64) -> [f64; INPUTS] {
         let s = &self.input_scales;
-        [s[0].to(x), s[1].to(u), s[2].to(y_prev)]
+        [s[0].normalise(x), s[1].normalise(u), s[2].normalise(y_prev)]
     }
 
     fn eval(&self, x: f64, u: f64, y_prev: f64) -> f64 {
         let v = forward(&self.weights, self.hidden, &self.inputs(x, u, y_prev), None);
-        self.output_scale.from(v)
+        self.output_scale.denormalise(v)
     }
 
     /// One-step-ahead output: each step sees the measured last output.
