@@ -249,6 +249,32 @@ fn comparison_panel(
     }
 }
 
+/// The GA's settings on the command line; the rest are the seeds' defaults.
+#[derive(Debug, clap::Args)]
+pub struct GaArgs {
+    /// GA population (the seed's 200).
+    #[arg(long, default_value_t = 200)]
+    pub ga_population: usize,
+    /// GA generations (the seed's 80).
+    #[arg(long, default_value_t = 80)]
+    pub ga_generations: usize,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+impl GaArgs {
+    /// The GA these settings describe.
+    pub fn ga(&self) -> super::ga::Ga {
+        super::ga::Ga {
+            population: self.ga_population,
+            generations: self.ga_generations,
+            seed: self.seed,
+            ..super::ga::Ga::default()
+        }
+    }
+}
+
 /// `plantlab identify hysteresis`: PI vs BP vs GA-BP on a voltage → displacement record (seed 5).
 #[derive(Debug, clap::Args)]
 pub struct HysteresisArgs {
@@ -276,15 +302,9 @@ pub struct HysteresisArgs {
     /// Levenberg–Marquardt epochs at most.
     #[arg(long, default_value_t = 300)]
     pub epochs: usize,
-    /// GA population (the seed's 200).
-    #[arg(long, default_value_t = 200)]
-    pub ga_population: usize,
-    /// GA generations (the seed's 80).
-    #[arg(long, default_value_t = 80)]
-    pub ga_generations: usize,
-    /// Seed of the random initial weights and of the GA.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// GA settings (the network's random initial weights share the seed).
+    #[command(flatten)]
+    pub ga: GaArgs,
     /// Write the PI model as TOML (`kind = "prandtl_ishlinskii"`).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -324,13 +344,8 @@ pub fn run_hysteresis(args: &HysteresisArgs) -> anyhow::Result<String> {
             max_epochs: args.epochs,
             ..super::bp::Lm::default()
         },
-        ga: super::ga::Ga {
-            population: args.ga_population,
-            generations: args.ga_generations,
-            seed: args.seed,
-            ..super::ga::Ga::default()
-        },
-        seed: args.seed,
+        ga: args.ga.ga(),
+        seed: args.ga.seed,
         ..Study::default()
     };
     let result = study
@@ -407,15 +422,9 @@ pub struct ShipArgs {
     /// 6, 7, 9, 10, 11, 12, 14, 15 train, 8 and 13 validate.
     #[arg(long)]
     pub data: PathBuf,
-    /// GA population (the seed's 200).
-    #[arg(long, default_value_t = 200)]
-    pub ga_population: usize,
-    /// GA generations (the seed's 80).
-    #[arg(long, default_value_t = 80)]
-    pub ga_generations: usize,
-    /// Seed of the GA.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// GA settings.
+    #[command(flatten)]
+    pub ga: GaArgs,
     /// Half-width of the GA's box per entry, as a multiple of |least squares| + 1.
     #[arg(long, default_value_t = 0.2)]
     pub spread: f64,
@@ -494,12 +503,7 @@ pub fn run_ship(args: &ShipArgs) -> anyhow::Result<String> {
     let (training, validation, dt) =
         ship_experiments(&table).with_context(|| table.path.display().to_string())?;
     let search = ship::ShipSearch {
-        ga: super::ga::Ga {
-            population: args.ga_population,
-            generations: args.ga_generations,
-            seed: args.seed,
-            ..super::ga::Ga::default()
-        },
+        ga: args.ga.ga(),
         spread: args.spread,
         smoothing: args.smoothing,
     };
