@@ -275,6 +275,20 @@ impl GaArgs {
     }
 }
 
+/// One line on how a GA run ended: its evaluations, best cost and stopping reason.
+fn ga_summary(o: &super::search_space::Optimum) -> String {
+    format!(
+        "GA: {} evaluations, best cost {:.4e}, {}\n",
+        o.evaluations,
+        o.cost,
+        if o.converged {
+            "stalled (converged)"
+        } else {
+            "generation budget spent before it stalled"
+        }
+    )
+}
+
 /// `plantlab identify hysteresis`: PI vs BP vs GA-BP on a voltage → displacement record (seed 5).
 #[derive(Debug, clap::Args)]
 pub struct HysteresisArgs {
@@ -400,16 +414,7 @@ pub fn run_hysteresis(args: &HysteresisArgs) -> anyhow::Result<String> {
         ));
     }
     if let Some(ga) = &result.ga_bp.ga {
-        text.push_str(&format!(
-            "GA: {} evaluations, best MSE {:.3e}{}\n",
-            ga.evaluations,
-            ga.cost,
-            if ga.converged {
-                ""
-            } else {
-                " (stopped by the generation budget)"
-            }
-        ));
+        text.push_str(&ga_summary(ga));
     }
     Ok(text)
 }
@@ -525,15 +530,6 @@ pub fn run_ship(args: &ShipArgs) -> anyhow::Result<String> {
         let v: Vec<String> = m.to_vec().iter().map(|x| format!("{x:.3}")).collect();
         text.push_str(&format!("{name}: a1..a8, b1, b2 = {}\n", v.join(", ")));
     }
-    text.push_str(&format!(
-        "GA: {} evaluations, best cost {:.4e}{}\n",
-        fit.optimum.evaluations,
-        fit.optimum.cost,
-        if fit.optimum.converged {
-            ", stalled (converged)"
-        } else {
-            ", generation budget spent before it stalled"
-        }
-    ));
+    text.push_str(&ga_summary(&fit.optimum));
     Ok(text)
 }
