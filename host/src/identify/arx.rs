@@ -5,9 +5,11 @@
 //!
 //! Least squares is biased by output noise, the more so the faster the sampling (successive
 //! outputs differ little, so a little noise moves the regression a lot). [`identify`] therefore
-//! follows it with instrumental-variable steps: the instruments are the input and the model's own
-//! noise-free simulated output, uncorrelated with the noise when the input is the external
-//! excitation (the inner loop's reference), as in the seed's closed-loop setting.
+//! solves the same equations with instrumental variables ([`Arx::fit_instrumental`]): first with
+//! delayed inputs as instruments, then with the input and the model's own noise-free simulated
+//! output, all uncorrelated with the noise when the input is the external excitation (the inner
+//! loop's reference), as in the seed's closed-loop setting. [`Arx::fit`] is the seed's plain least
+//! squares.
 //!
 //! The Euler map is first-order accurate: its error in `c` is about `d·T` and in `a` about
 //! `(b − a·c)·T/2`, so sample fast compared with the loop's bandwidth.
@@ -140,7 +142,7 @@ impl Arx {
     }
 }
 
-/// Fit (least squares, then instrumental variables) on the first `1 − holdout_fraction` of the
+/// Fit (instrumental variables) on the first `1 − holdout_fraction` of the
 /// record and judge both models on the rest, in
 /// free run from the start of the record.
 pub fn identify(
