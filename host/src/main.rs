@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
+use plantlab_host::identify::commands as identify;
 use plantlab_host::{bench, demo, hil};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -106,6 +107,21 @@ enum Command {
         #[arg(long, default_value_t = 1_000)]
         qemu_steps: usize,
     },
+    /// Identify a model from data; writes its parameters as TOML.
+    #[command(subcommand)]
+    Identify(Identify),
+}
+
+#[derive(Subcommand)]
+enum Identify {
+    /// 2nd-order transfer function from frequency-response data (seed 5).
+    Frf(identify::FrfArgs),
+    /// Closed inner loop by least-squares ARX, mapped to (a s + b)/(s^2 + c s + d) (seed 3).
+    Arx(identify::ArxArgs),
+    /// Hysteresis: Prandtl–Ishlinskii vs BP vs GA-BP network, seed-5 metrics (seed 5).
+    Hysteresis(identify::HysteresisArgs),
+    /// Ship heave–pitch matrices, GA vs least squares on the seed's split (seed 4).
+    Ship(identify::ShipArgs),
 }
 
 fn main() -> ExitCode {
@@ -124,15 +140,16 @@ fn main() -> ExitCode {
 }
 
 /// Errors the user fixes by changing the command: a port that does not open, a configuration
-/// the firmware refuses, a plant, controller or option that is wrong.
+/// the firmware refuses, a plant, controller or option that is wrong, data a fit cannot use.
 fn is_bad_input(e: &anyhow::Error) -> bool {
-    e.chain().any(|c| {
-        c.is::<hil::HilInputError>()
-            || matches!(
-                c.downcast_ref::<LinkError>(),
-                Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
-            )
-    })
+    identify::is_bad_input(e)
+        || e.chain().any(|c| {
+            c.is::<hil::HilInputError>()
+                || matches!(
+                    c.downcast_ref::<LinkError>(),
+                    Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
+                )
+        })
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -227,6 +244,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 plantlab_hil::record::write_atomically(&path, text.as_bytes())
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
+            Ok(())
+        }
+        Command::Identify(method) => {
+            let summary = match method {
+                Identify::Frf(args) => identify::run_frf(&args)?,
+                Identify::Arx(args) => identify::run_arx(&args)?,
+                Identify::Hysteresis(args) => identify::run_hysteresis(&args)?,
+                Identify::Ship(args) => identify::run_ship(&args)?,
+            };
+            print!("{summary}");
             Ok(())
         }
     }
