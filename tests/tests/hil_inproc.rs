@@ -452,3 +452,19 @@ fn silent_link_puts_the_firmware_in_failsafe_within_its_timeout_and_it_leaves_wh
         "left failsafe at the first Sensor: {flags:?}"
     );
 }
+
+#[test]
+fn the_same_fault_seed_injects_the_same_faults() {
+    let rates = FaultRates {
+        drop: 0.02,
+        corrupt: 0.02,
+        duplicate: 0.02,
+        delay: 0.02,
+    };
+    let a = bench::fault_injection_run(rates, 3000, 9).unwrap();
+    let b = bench::fault_injection_run(rates, 3000, 9).unwrap();
+    let c = bench::fault_injection_run(rates, 3000, 10).unwrap();
+    assert_eq!(a.log, b.log);
+    assert_eq!(a.answered, b.answered);
+    assert_ne!(a.log.seqs, c.log.seqs);
+}

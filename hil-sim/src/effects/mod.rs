@@ -265,27 +265,53 @@ pub struct SensorNoise {
 }
 
 /// `parameter_mismatch`: the machine's mass, stiffness, damping or payload differ from the
-/// nominal's.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+/// nominal's. Named alone (`--effect parameter_mismatch`) it makes every mass 20 % heavier;
+/// once any field is given, the others keep their nominal values.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ParameterMismatch {
+    /// Factor on every moving mass and inertia.
+    pub mass_scale: Option<f64>,
+    /// Factor on every stiffness.
+    pub stiffness_scale: Option<f64>,
+    /// Factor on every damping coefficient.
+    pub damping_scale: Option<f64>,
+    /// Payload added at the end effector / output, in kg.
+    pub payload_kg: Option<f64>,
+}
+
+/// The factors of a [`ParameterMismatch`], defaults filled in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mismatch {
     /// Factor on every moving mass and inertia.
     pub mass_scale: f64,
     /// Factor on every stiffness.
     pub stiffness_scale: f64,
     /// Factor on every damping coefficient.
     pub damping_scale: f64,
-    /// Payload added at the end effector / output, in kg.
+    /// Payload added, in kg.
     pub payload_kg: f64,
 }
 
-impl Default for ParameterMismatch {
-    fn default() -> Self {
-        Self {
-            mass_scale: 1.2,
-            stiffness_scale: 1.0,
-            damping_scale: 1.0,
-            payload_kg: 0.0,
+impl ParameterMismatch {
+    /// The factors: 20 % more mass when nothing is given, else the nominal where not given.
+    pub fn resolved(&self) -> Mismatch {
+        let given = [
+            self.mass_scale,
+            self.stiffness_scale,
+            self.damping_scale,
+            self.payload_kg,
+        ];
+        let nominal_mass = if given.iter().all(Option::is_none) {
+            1.2
+        } else {
+            1.0
+        };
+        Mismatch {
+            mass_scale: self.mass_scale.unwrap_or(nominal_mass),
+            stiffness_scale: self.stiffness_scale.unwrap_or(1.0),
+            damping_scale: self.damping_scale.unwrap_or(1.0),
+            payload_kg: self.payload_kg.unwrap_or(0.0),
         }
     }
 }
@@ -628,28 +654,22 @@ impl EffectSet {
         }
         if let Some(p) = &self.parameter_mismatch {
             let e = "parameter_mismatch";
-            check(e, "mass_scale", Some(p.mass_scale), |v| v > 0.0, POSITIVE)?;
+            check(e, "mass_scale", p.mass_scale, |v| v > 0.0, POSITIVE)?;
             check(
                 e,
                 "stiffness_scale",
-                Some(p.stiffness_scale),
+                p.stiffness_scale,
                 |v| v > 0.0,
                 POSITIVE,
             )?;
             check(
                 e,
                 "damping_scale",
-                Some(p.damping_scale),
+                p.damping_scale,
                 |v| v >= 0.0,
                 NON_NEGATIVE,
             )?;
-            check(
-                e,
-                "payload_kg",
-                Some(p.payload_kg),
-                |v| v >= 0.0,
-                NON_NEGATIVE,
-            )?;
+            check(e, "payload_kg", p.payload_kg, |v| v >= 0.0, NON_NEGATIVE)?;
         }
         Ok(())
     }
@@ -738,5 +758,10 @@ mod tests {
         s.merge(EffectSet::parse_arg("drift").unwrap());
         assert_eq!(s.describe(), "delay(delay_s=0.001), drift()");
         assert_eq!(EffectSet::default().describe(), "none");
+        let alone = EffectSet::parse_arg("parameter_mismatch").unwrap();
+        assert_eq!(alone.parameter_mismatch.unwrap().resolved().mass_scale, 1.2);
+        let payload = EffectSet::parse_arg("parameter_mismatch:payload_kg=0.1").unwrap();
+        let m = payload.parameter_mismatch.unwrap().resolved();
+        assert_eq!((m.mass_scale, m.payload_kg), (1.0, 0.1));
     }
 }

@@ -22,7 +22,7 @@ use super::integrate::rk4_step;
 use super::{check_non_negative, check_positive, check_substeps, extra_friction, held_input};
 use super::{InvalidPlant, Plant};
 use crate::effects::friction::{LuGreParams, Stribeck};
-use crate::effects::{EffectSet, ParameterMismatch};
+use crate::effects::{EffectSet, Mismatch};
 use crate::sensor::SensorModel;
 use serde::{Deserialize, Serialize};
 
@@ -142,7 +142,7 @@ impl ArmParams {
     /// The arm as the machine is when `m` says how it differs: masses and inertias scaled,
     /// bristle stiffness scaled by `stiffness_scale`, damping and viscous friction by
     /// `damping_scale`, the payload added.
-    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+    pub fn mismatched(&self, m: &Mismatch) -> Self {
         let mut p = self.clone();
         for i in 0..2 {
             p.link_mass_kg[i] *= m.mass_scale;
@@ -188,7 +188,7 @@ impl Arm {
     pub fn new(p: ArmParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
         let p = match &p.effects.parameter_mismatch {
-            Some(m) => p.mismatched(m),
+            Some(m) => p.mismatched(&m.resolved()),
             None => p,
         };
         let [l1, l2] = p.link_length_m;

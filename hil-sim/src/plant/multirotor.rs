@@ -10,7 +10,7 @@ use super::integrate::rk4_step;
 use super::{check_non_negative, check_positive, check_substeps, extra_friction, held_input};
 use super::{InvalidPlant, Plant};
 use crate::effects::friction::Stribeck;
-use crate::effects::{EffectSet, ParameterMismatch};
+use crate::effects::{EffectSet, Mismatch};
 use crate::sensor::SensorModel;
 use serde::{Deserialize, Serialize};
 
@@ -104,7 +104,7 @@ impl MultirotorParams {
 
     /// The rig as the machine is: inertia scaled (a payload at the pivot adds nothing),
     /// damping scaled.
-    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+    pub fn mismatched(&self, m: &Mismatch) -> Self {
         let mut p = self.clone();
         p.inertia_kg_m2 *= m.mass_scale;
         p.damping_n_m_s *= m.damping_scale;
@@ -127,7 +127,7 @@ impl Multirotor {
     pub fn new(p: MultirotorParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
         let p = match &p.effects.parameter_mismatch {
-            Some(m) => p.mismatched(m),
+            Some(m) => p.mismatched(&m.resolved()),
             None => p,
         };
         let idle = p.thrust_n(p.pwm_min_us);

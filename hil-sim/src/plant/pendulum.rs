@@ -9,7 +9,7 @@ use super::integrate::rk4_step;
 use super::{check_non_negative, check_positive, check_substeps, extra_friction, held_input};
 use super::{InvalidPlant, Plant};
 use crate::effects::friction::Stribeck;
-use crate::effects::{EffectSet, ParameterMismatch};
+use crate::effects::{EffectSet, Mismatch};
 use crate::sensor::SensorModel;
 use serde::{Deserialize, Serialize};
 
@@ -79,7 +79,7 @@ impl PendulumParams {
 
     /// The pendulum as the machine is: mass scaled, the payload added to the point mass,
     /// damping scaled.
-    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+    pub fn mismatched(&self, m: &Mismatch) -> Self {
         let mut p = self.clone();
         p.mass_kg = p.mass_kg * m.mass_scale + m.payload_kg;
         p.damping_n_m_s *= m.damping_scale;
@@ -101,7 +101,7 @@ impl Pendulum {
     pub fn new(p: PendulumParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
         let p = match &p.effects.parameter_mismatch {
-            Some(m) => p.mismatched(m),
+            Some(m) => p.mismatched(&m.resolved()),
             None => p,
         };
         let friction = extra_friction(&p.effects, 0.02 * p.torque_limit_n_m, 0.05);

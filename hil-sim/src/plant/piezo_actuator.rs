@@ -17,7 +17,7 @@ use super::{check_non_negative, check_positive, check_substeps, held_input};
 use super::{InvalidPlant, Plant};
 use crate::effects::mode::Mode;
 use crate::effects::play::PrandtlIshlinskii;
-use crate::effects::{EffectSet, ParameterMismatch};
+use crate::effects::{EffectSet, Mismatch};
 use crate::sensor::SensorModel;
 use serde::{Deserialize, Serialize};
 
@@ -152,7 +152,7 @@ impl PiezoActuatorParams {
 
     /// The actuator as the machine is when `m` says how it differs: `a0` scales with k/m,
     /// `a1` with c/m, and the payload adds to the load.
-    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+    pub fn mismatched(&self, m: &Mismatch) -> Self {
         let mut p = self.clone();
         p.a0_per_s2 *= m.stiffness_scale / m.mass_scale;
         p.a1_per_s *= m.damping_scale / m.mass_scale;
@@ -178,7 +178,7 @@ impl PiezoActuator {
     pub fn new(p: PiezoActuatorParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
         let p = match &p.effects.parameter_mismatch {
-            Some(m) => p.mismatched(m),
+            Some(m) => p.mismatched(&m.resolved()),
             None => p,
         };
         let hysteresis =

@@ -16,7 +16,7 @@
 use super::{InvalidPlant, Plant};
 use crate::effects::creep::CreepElements;
 pub use crate::effects::CreepParams;
-use crate::effects::{EffectSet, ParameterMismatch};
+use crate::effects::{EffectSet, Mismatch};
 use crate::sensor::SensorModel;
 use plantlab_shared::params::{BoucWenParams, SEED1_AMPLIFICATION, SEED1_D_M_PER_V};
 use serde::{Deserialize, Serialize};
@@ -82,7 +82,7 @@ impl PiezoStageParams {
     /// The stage as the machine is when `m` says how it differs from the nominal: the mode
     /// frequency scales with `√(k/m)` (the payload adds to the platform's moving mass
     /// [`MOVING_MASS_KG`]) and the damping ratio with `c/√(k·m)`.
-    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+    pub fn mismatched(&self, m: &Mismatch) -> Self {
         let mass = m.mass_scale * (1.0 + m.payload_kg / MOVING_MASS_KG);
         let mut p = self.clone();
         p.resonance_hz *= (m.stiffness_scale / mass).sqrt();
@@ -176,7 +176,7 @@ impl PiezoStage {
     pub fn new(p: PiezoStageParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
         let p = match &p.effects.parameter_mismatch {
-            Some(m) => p.mismatched(m),
+            Some(m) => p.mismatched(&m.resolved()),
             None => p,
         };
         let omega = 2.0 * core::f64::consts::PI * p.resonance_hz;

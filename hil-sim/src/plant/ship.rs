@@ -20,7 +20,7 @@
 use super::integrate::rk4_step;
 use super::Plant;
 use super::{check_non_negative, check_positive, check_substeps, held_input, InvalidPlant};
-use crate::effects::{EffectSet, ParameterMismatch};
+use crate::effects::{EffectSet, Mismatch};
 use crate::sensor::SensorModel;
 use serde::{Deserialize, Serialize};
 
@@ -181,7 +181,7 @@ impl ShipParams {
 
     /// The hull as the machine is: frequencies scale with √(k/m), damping ratios with
     /// c/√(k·m) (the payload is part of `mass_scale` here: the seed's 19.78 kg model).
-    pub fn mismatched(&self, m: &ParameterMismatch) -> Self {
+    pub fn mismatched(&self, m: &Mismatch) -> Self {
         let mass = m.mass_scale * (1.0 + m.payload_kg / MODEL_MASS_KG);
         let freq = (m.stiffness_scale / mass).sqrt();
         let zeta = m.damping_scale / (m.stiffness_scale * mass).sqrt();
@@ -216,7 +216,7 @@ impl Ship {
     pub fn new(p: ShipParams) -> Result<Self, InvalidPlant> {
         p.validate()?;
         let p = match &p.effects.parameter_mismatch {
-            Some(m) => p.mismatched(m),
+            Some(m) => p.mismatched(&m.resolved()),
             None => p,
         };
         let (wh, wp) = (p.heave_frequency_rad_s, p.pitch_frequency_rad_s);
