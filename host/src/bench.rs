@@ -169,11 +169,15 @@ fn echo_ceiling(round_trips: usize, frame: &[u8]) -> Result<f64, LinkError> {
     Ok(round_trips as f64 / start.elapsed().as_secs_f64())
 }
 
+/// Runs of each plant-cost measurement.
+pub const RUNS: usize = 50;
+
 /// Step cost of every seed plant (no effects), release build: `steps` periods at the seed's
 /// sample rate, driven by a 2 Hz sinusoid across the input range (the seed-1 identification
 /// excitation). At 125 kHz the piezo stage integrates its mechanics in one RK4 step per
 /// period (`substeps = 1`: 125 kHz is finer than the 40 kHz of its 10 kHz default).
-/// Returns `(name, ns per step, sample period s)`, the fastest of five runs of `steps/5`.
+/// Returns `(name, ns per step, sample period s)`, the fastest of [`RUNS`] runs of
+/// `steps/RUNS`.
 pub fn plant_step_costs(steps: usize) -> anyhow::Result<Vec<(&'static str, f64, f64)>> {
     let mut out = Vec::new();
     for name in plantlab_hil::plant::KNOWN_PLANTS {
@@ -193,11 +197,12 @@ pub fn plant_step_costs(steps: usize) -> anyhow::Result<Vec<(&'static str, f64, 
             .collect();
         let mut u = vec![0.0; plant.inputs()];
         let mut y = vec![0.0; plant.outputs()];
-        // The fastest of five runs: the others lost the CPU to other work for a while.
-        let chunk = (steps / 5).max(1);
+        // The fastest of fifty short runs (each well under a scheduler time slice): the
+        // others lost the CPU to other work on the machine for a while.
+        let chunk = (steps / RUNS).max(1);
         let mut best = f64::INFINITY;
         let mut k = 0usize;
-        for _ in 0..5 {
+        for _ in 0..RUNS {
             let start = Instant::now();
             for _ in 0..chunk {
                 u.fill(drive[k % period]);

@@ -35,6 +35,10 @@ impl Stribeck {
     /// `g(ω) = Fc + (Fs − Fc)·exp(−(ω/ωs)²)`.
     pub fn level(&self, w: f64) -> f64 {
         let r = w / self.stribeck_velocity;
+        // Past 8 ωs the Stribeck term is below e⁻⁶⁴ ≈ 1.6e-28 of Fs − Fc: skip the exp.
+        if r * r > 64.0 {
+            return self.coulomb;
+        }
         self.coulomb + (self.static_level - self.coulomb) * (-r * r).exp()
     }
 
