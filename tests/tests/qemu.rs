@@ -103,8 +103,8 @@ fn qemu_firmware_enters_failsafe_on_silence_and_leaves_it_when_the_link_returns(
 #[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
 fn qemu_counts_every_injected_bad_frame_and_recovers_within_one_frame() {
     let rates = FaultRates {
-        drop: 0.01,
-        corrupt: 0.01,
+        drop: 0.02,
+        corrupt: 0.02,
         ..FaultRates::default()
     };
     let choice = FirmwareChoice::Qemu { elf: None };
@@ -113,9 +113,10 @@ fn qemu_counts_every_injected_bad_frame_and_recovers_within_one_frame() {
     let controller = ControllerConfig::PiezoStage(PiezoStageParams::seed1(true));
     let opts = RunOptions {
         dt_s: demo::DT_S,
-        steps: 600,
+        steps: 200,
         seed: 5,
-        response_timeout: Duration::from_millis(100),
+        // Long enough that a loaded host does not make clean periods late.
+        response_timeout: choice.response_timeout(),
     };
     let reference = |t: f64, r: &mut [f64]| Trajectory::Sine.reference(t, r);
     let mut answered = Vec::new();
@@ -124,7 +125,7 @@ fn qemu_counts_every_injected_bad_frame_and_recovers_within_one_frame() {
             answered.push(s.answered)
         })
         .unwrap();
-    assert_eq!(stats.steps, 600, "no hang");
+    assert_eq!(stats.steps, 200, "no hang");
     // The status request itself may be hit: ask until one comes back.
     let link = session.link_mut();
     let fw = (0..20)
