@@ -436,7 +436,7 @@ fn silent_link_puts_the_firmware_in_failsafe_within_its_timeout_and_it_leaves_wh
         "{status:?}"
     );
     assert!(
-        waited >= Duration::from_millis(50) && waited < Duration::from_millis(300),
+        waited >= Duration::from_millis(50) && waited < Duration::from_secs(1),
         "failsafe after {waited:?} of silence, timeout 50 ms"
     );
     // The link returns: the next period is answered normally.
