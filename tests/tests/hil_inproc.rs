@@ -468,3 +468,19 @@ fn the_same_fault_seed_injects_the_same_faults() {
     assert_eq!(a.answered, b.answered);
     assert_ne!(a.log.seqs, c.log.seqs);
 }
+
+#[test]
+fn sensor_noise_shows_in_the_measured_outputs_with_its_rms() {
+    let (samples, _) = run_plant(
+        "ship",
+        &["sensor_noise:rms=0.002"],
+        &ControllerConfig::Off,
+        1e-2,
+        2000,
+        6,
+    );
+    // The hull sits at its static point: what varies is the noise (rms 2 mm on heave).
+    let mean = samples.iter().map(|s| s.y[0]).sum::<f64>() / 2000.0;
+    let rms = (samples.iter().map(|s| (s.y[0] - mean).powi(2)).sum::<f64>() / 2000.0).sqrt();
+    assert!((rms - 0.002).abs() < 0.1 * 0.002, "rms {rms}");
+}
