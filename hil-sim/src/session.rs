@@ -70,10 +70,12 @@ impl FirmwareChoice {
         }
     }
 
-    /// Response timeout suited to the transport: emulated and real links are slower.
+    /// Response timeout suited to the transport: emulated and real links are slower, and QEMU
+    /// shares the host's cores with everything else running, so it gets the most slack.
     pub fn response_timeout(&self) -> Duration {
         match self {
             FirmwareChoice::InProcess => Duration::ZERO,
+            FirmwareChoice::Qemu { .. } | FirmwareChoice::Tcp { .. } => Duration::from_secs(2),
             _ => Duration::from_millis(500),
         }
     }
