@@ -1,6 +1,10 @@
 //! The `Controller` trait every control law implements, and the run-time law selection.
 
+use crate::fuzzy_pid::FuzzyPid;
+use crate::pid::Pid;
 use crate::piezo_stage::PiezoStage;
+use crate::play_operator::PrandtlIshlinskii;
+use crate::sliding_mode::SlidingMode;
 use plantlab_shared::{Channels, ControllerConfig, ErrorReport};
 
 /// Result flags of one control step (a subset of [`plantlab_shared::ActuateFlags`]).
@@ -8,7 +12,8 @@ use plantlab_shared::{Channels, ControllerConfig, ErrorReport};
 pub struct StepFlags {
     /// An output was clamped at its limit.
     pub saturated: bool,
-    /// The inputs did not fit the law (too few channels); outputs are safe.
+    /// The inputs did not fit the law (too few channels), or the step overflowed to a
+    /// non-finite value (the law restarts from its initial state); outputs are safe.
     pub bad_input: bool,
 }
 
@@ -25,53 +30,86 @@ pub trait Controller {
     fn reset(&mut self);
 }
 
-/// The law the firmware runs, chosen by a Configure frame.
-// No allocator to box into; the one `Law` lives inside the `App`, so the size is paid once.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone, PartialEq, Default)]
-pub enum Law {
-    /// Not configured: no outputs.
-    #[default]
-    Off,
+/// Declares [`Law`], its construction from a [`ControllerConfig`] and its dispatch, one line a
+/// law, so that adding a law cannot forget one of the four matches.
+macro_rules! laws {
+    ($($(#[$doc:meta])* $variant:ident($law:ty),)*) => {
+        /// The law the firmware runs, chosen by a Configure frame.
+        // No allocator to box into; the one `Law` lives inside the `App`, so the size is paid
+        // once.
+        #[allow(clippy::large_enum_variant)]
+        #[derive(Debug, Clone, PartialEq, Default)]
+        pub enum Law {
+            /// Not configured: no outputs.
+            #[default]
+            Off,
+            $($(#[$doc])* $variant($law),)*
+        }
+
+        impl Law {
+            /// Build the law a Configure selects, or report the offending field.
+            pub fn from_config(config: &ControllerConfig) -> Result<Self, ErrorReport> {
+                match config {
+                    ControllerConfig::Off => Ok(Law::Off),
+                    $(ControllerConfig::$variant(p) => <$law>::new(p).map(Law::$variant),)*
+                }
+            }
+        }
+
+        impl Controller for Law {
+            fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
+                match self {
+                    Law::Off => {
+                        u.clear();
+                        StepFlags::default()
+                    }
+                    $(Law::$variant(c) => c.step(y, r, u),)*
+                }
+            }
+
+            fn safe_output(&self, u: &mut Channels) {
+                match self {
+                    Law::Off => u.clear(),
+                    $(Law::$variant(c) => c.safe_output(u),)*
+                }
+            }
+
+            fn reset(&mut self) {
+                match self {
+                    Law::Off => {}
+                    $(Law::$variant(c) => c.reset(),)*
+                }
+            }
+        }
+
+        /// Number of [`ControllerConfig`] variants this build runs (`Off` included).
+        const LAW_COUNT: u32 = 1 $(+ { let _ = stringify!($variant); 1 })*;
+    };
+}
+
+laws! {
     /// XY piezo stage, see [`PiezoStage`].
     PiezoStage(PiezoStage),
+    /// PID on one loop, see [`Pid`].
+    Pid(Pid),
+    /// Fuzzy self-tuning PID, see [`FuzzyPid`].
+    FuzzyPid(FuzzyPid),
+    /// Sliding mode, see [`SlidingMode`].
+    SlidingMode(SlidingMode),
+    /// Prandtl–Ishlinskii inverse feedforward + PI, see [`PrandtlIshlinskii`].
+    PrandtlIshlinskii(PrandtlIshlinskii),
 }
 
-/// [`plantlab_shared::Hello::capabilities`] bits of the laws this build runs.
-pub const CAPABILITIES: u32 = (1 << 0) | (1 << 1);
+/// [`plantlab_shared::Hello::capabilities`] bits of the laws this build runs: bit `i` for the
+/// `i`-th [`ControllerConfig`] variant.
+pub const CAPABILITIES: u32 = (1 << LAW_COUNT) - 1;
 
-impl Law {
-    /// Build the law a Configure selects, or report the offending field.
-    pub fn from_config(config: &ControllerConfig) -> Result<Self, ErrorReport> {
-        match config {
-            ControllerConfig::Off => Ok(Law::Off),
-            ControllerConfig::PiezoStage(p) => PiezoStage::new(p).map(Law::PiezoStage),
-        }
-    }
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-impl Controller for Law {
-    fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
-        match self {
-            Law::Off => {
-                u.clear();
-                StepFlags::default()
-            }
-            Law::PiezoStage(c) => c.step(y, r, u),
-        }
-    }
-
-    fn safe_output(&self, u: &mut Channels) {
-        match self {
-            Law::Off => u.clear(),
-            Law::PiezoStage(c) => c.safe_output(u),
-        }
-    }
-
-    fn reset(&mut self) {
-        match self {
-            Law::Off => {}
-            Law::PiezoStage(c) => c.reset(),
-        }
+    #[test]
+    fn every_law_is_a_capability() {
+        assert_eq!(CAPABILITIES, 0b11_1111);
     }
 }

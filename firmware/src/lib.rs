@@ -9,6 +9,12 @@
 //! - [`bouc_wen`]: fixed-point Bouc–Wen inverse feedforward.
 //! - [`pi`]: PI with anti-windup.
 //! - [`piezo_stage`]: the seed-1 XY stage law.
+//! - [`loop_io`]: scaling and limits of the single-loop laws.
+//! - [`pid`]: PID with filtered derivative on the measurement, anti-windup, bumpless gains.
+//! - [`fuzzy_pid`]: the seed-5 fuzzy self-tuning PID (its three 7×7 rule tables).
+//! - [`sliding_mode`]: sliding mode with a boundary layer on a second-order model (seed 4).
+//! - [`play_operator`]: Prandtl–Ishlinskii model, its analytical inverse, and the inverse
+//!   feedforward + PI law (seed 5), in fixed point.
 //! - [`controller`]: the [`controller::Controller`] trait and the run-time [`controller::Law`].
 //! - [`app`]: handshake, configuration, lockstep and failsafe over any byte transport.
 //! - `mps2` (bare-metal targets only): UART and SysTick of QEMU's mps2-an386, for the binaries.
@@ -28,7 +34,12 @@ pub mod app;
 pub mod bouc_wen;
 pub mod controller;
 pub mod fixed;
+pub mod fuzzy_pid;
+pub mod loop_io;
 #[cfg(target_os = "none")]
 pub mod mps2;
 pub mod pi;
+pub mod pid;
 pub mod piezo_stage;
+pub mod play_operator;
+pub mod sliding_mode;

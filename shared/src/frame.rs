@@ -15,7 +15,9 @@
 //! Signals travel as raw integer counts (sensor LSBs, DAC LSBs) whose SI scale the configuration
 //! gives, as on a real board: compact frames and a bit-exact fixed-point path.
 
-use crate::params::PiezoStageParams;
+use crate::params::{
+    FuzzyPidParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams, SlidingModeParams,
+};
 use serde::{Deserialize, Serialize};
 
 /// Protocol version carried in [`Hello`]; bumped on any incompatible change.
@@ -37,7 +39,15 @@ Hello{protocol_version:u16,schema_hash:u32,build:str32,capabilities:u32,cost_clo
 Configure{link:LinkConfig{timeout_ms:u32,max_consecutive_bad_frames:u16},\
 controller:enum{Off,PiezoStage{dt_s:f32,feedforward:bool,sensor_lsb_m:f32,dac_lsb_v:f32,\
 axes:[PiezoAxis{kp_v_per_m:f32,ki_v_per_m_s:f32,u_min_v:f32,u_max_v:f32,u_safe_v:f32,\
-gain_m_per_v:f32,bouc_wen:{alpha:f32,beta_per_v:f32,gamma_per_v:f32}};2]}}};\
+gain_m_per_v:f32,bouc_wen:{alpha:f32,beta_per_v:f32,gamma_per_v:f32}};2]},\
+Pid{io:LoopIo{dt_s:f32,sensor_lsb:f32,dac_lsb:f32,u_min:f32,u_max:f32,u_safe:f32},kp:f32,\
+ki_per_s:f32,kd_s:f32,derivative_filter_s:f32},\
+FuzzyPid{io:LoopIo,kp0:f32,ti0_s:f32,td0_s:f32,e_scale:f32,ec_scale:f32,dkp:f32,dti_s:f32,\
+dtd_s:f32,derivative_filter_s:f32},\
+SlidingMode{io:LoopIo,lambda_per_s:f32,lambda_i_per_s2:f32,k:f32,boundary_layer:f32,\
+model:{a0_per_s2:f32,a1_per_s:f32,b:f32,c:f32},derivative_filter_s:f32},\
+PrandtlIshlinskii{io:LoopIo,kp_v_per_m:f32,ki_v_per_m_s:f32,\
+model:{thresholds_v:vec12<f32>,weights_m_per_v:vec12<f32>}}}};\
 Sensor{seq:u32,t_us:u32,y:vec4<i32>,r:vec4<i32>};\
 Actuate{seq:u32,u:vec4<i32>,cost:u32,flags:u8};\
 Status{configured:bool,failsafe:bool,counters:{frames_ok:u32,bad_cobs:u32,bad_crc:u32,\
@@ -149,6 +159,14 @@ pub enum ControllerConfig {
     Off,
     /// XY piezo stage: per-axis PI with anti-windup plus Bouc–Wen inverse feedforward (seed 1).
     PiezoStage(PiezoStageParams),
+    /// PID on one loop, see [`PidParams`].
+    Pid(PidParams),
+    /// Fuzzy self-tuning PID (seed 5), see [`FuzzyPidParams`].
+    FuzzyPid(FuzzyPidParams),
+    /// Sliding mode with a boundary layer (seed 4), see [`SlidingModeParams`].
+    SlidingMode(SlidingModeParams),
+    /// Prandtl–Ishlinskii inverse feedforward plus PI (seed 5), see [`PrandtlIshlinskiiParams`].
+    PrandtlIshlinskii(PrandtlIshlinskiiParams),
 }
 
 /// Select and parameterise the firmware's control law.

@@ -2,6 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+mod laws;
+pub use laws::*;
+
 /// Rate-independent Bouc–Wen hysteresis (n = 1) of a piezo stack, written in volts:
 /// `h' = α·u' − β·|u'|·h − γ·u'·|h|`, where `h` is the hysteretic voltage and the stack
 /// displacement is `d·(u − h)`. (The seed's `h_m = d·h` form, divided through by `d`.)

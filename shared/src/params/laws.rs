@@ -1,0 +1,373 @@
+//! Parameters of the control laws beyond the seed-1 stage: PID, fuzzy self-tuning PID, sliding
+//! mode, the Prandtl–Ishlinskii inverse feedforward, the inner–outer cascade and the two-link
+//! arm's task-space laws. SI units throughout; a field's unit is in its name or doc comment.
+//!
+//! The single-loop laws read channel 0 of a Sensor frame (`y`, `r`) and drive channel 0 of the
+//! Actuate frame; their measured quantity may be anything (metres, degrees, radians), called
+//! "the output unit" below, and their drive anything (volts, percent of stroke), "the drive unit".
+
+use super::InvalidParam;
+use serde::{Deserialize, Serialize};
+
+/// Most play operators of a Prandtl–Ishlinskii model carried by a Configure frame.
+pub const MAX_PLAY_OPERATORS: usize = 12;
+
+/// Check one field: `ok` and a finite `value`, or the field's name and value.
+fn check(ok: bool, field: &'static str, value: f32) -> Result<(), InvalidParam> {
+    if ok && value.is_finite() {
+        Ok(())
+    } else {
+        Err(InvalidParam { field, value })
+    }
+}
+
+/// Sample period, scales and drive limits of a single-input single-output loop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopIo {
+    /// Control period, in s.
+    pub dt_s: f32,
+    /// One sensor count, in the output unit.
+    pub sensor_lsb: f32,
+    /// One DAC count, in the drive unit.
+    pub dac_lsb: f32,
+    /// Lowest drive, in the drive unit.
+    pub u_min: f32,
+    /// Highest drive, in the drive unit.
+    pub u_max: f32,
+    /// Drive in failsafe, in the drive unit (within the limits).
+    pub u_safe: f32,
+}
+
+impl LoopIo {
+    /// Check every field (reported as `io.FIELD`).
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        check(self.dt_s > 0.0 && self.dt_s <= 1.0, "io.dt_s", self.dt_s)?;
+        check(self.sensor_lsb > 0.0, "io.sensor_lsb", self.sensor_lsb)?;
+        check(self.dac_lsb > 0.0, "io.dac_lsb", self.dac_lsb)?;
+        // Drive limits in DAC counts must fit an i32 (the Actuate channel).
+        let counts = |v: f32| (v / self.dac_lsb).abs() < 2.0e9;
+        check(counts(self.u_min), "io.u_min", self.u_min)?;
+        check(
+            self.u_max > self.u_min && counts(self.u_max),
+            "io.u_max",
+            self.u_max,
+        )?;
+        check(
+            self.u_safe >= self.u_min && self.u_safe <= self.u_max,
+            "io.u_safe",
+            self.u_safe,
+        )
+    }
+}
+
+/// PID on one loop: `u = kp·e + ki·∫e dt − kd·ẏ_f`, with `e = r − y`, the derivative taken on
+/// the measurement through a first-order filter `ẏ_f = ẏ/(1 + tf·s)`, conditional-integration
+/// anti-windup and output limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidParams {
+    /// Period, scales and limits.
+    pub io: LoopIo,
+    /// Proportional gain, drive unit per output unit.
+    pub kp: f32,
+    /// Integral gain, drive unit per (output unit·s).
+    pub ki_per_s: f32,
+    /// Derivative gain, drive unit·s per output unit.
+    pub kd_s: f32,
+    /// Time constant of the derivative filter, in s (0: no filter).
+    pub derivative_filter_s: f32,
+}
+
+impl PidParams {
+    /// Check every field; the first offending one is reported.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        self.io.validate()?;
+        check(self.kp >= 0.0, "kp", self.kp)?;
+        check(self.ki_per_s >= 0.0, "ki_per_s", self.ki_per_s)?;
+        check(self.kd_s >= 0.0, "kd_s", self.kd_s)?;
+        check(
+            self.derivative_filter_s >= 0.0,
+            "derivative_filter_s",
+            self.derivative_filter_s,
+        )
+    }
+}
+
+/// Fuzzy self-tuning PID (seed 5): the PID `u = Kp·(e + (1/Ti)·∫e dt − Td·ẏ_f)` whose gains are
+/// `Kp = kp0 + dkp·ΔKp`, `Ti = ti0 + dti·ΔTi`, `Td = td0 + dtd·ΔTd`, where ΔKp, ΔTi, ΔTd ∈ [−3, 3]
+/// come from the seed's three 7×7 rule tables with inputs `e·e_scale` and `ė·ec_scale`, both
+/// clamped to [−3, 3].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FuzzyPidParams {
+    /// Period, scales and limits.
+    pub io: LoopIo,
+    /// Base proportional gain Kp, drive unit per output unit.
+    pub kp0: f32,
+    /// Base integral time Ti, in s.
+    pub ti0_s: f32,
+    /// Base derivative time Td, in s.
+    pub td0_s: f32,
+    /// Error → fuzzy domain, per output unit.
+    pub e_scale: f32,
+    /// Error rate → fuzzy domain, s per output unit.
+    pub ec_scale: f32,
+    /// Kp change per unit of ΔKp, drive unit per output unit.
+    pub dkp: f32,
+    /// Ti change per unit of ΔTi, in s.
+    pub dti_s: f32,
+    /// Td change per unit of ΔTd, in s.
+    pub dtd_s: f32,
+    /// Time constant of the derivative filter, in s (0: no filter).
+    pub derivative_filter_s: f32,
+}
+
+impl FuzzyPidParams {
+    /// The seed-5 base gains Kp = 0.2, Ti = 80 s, Td = 0.055 s on `io`, with inputs scaled so
+    /// that a unit error and a unit-per-30-ms rate fill the domain's ±3, and each gain moving at
+    /// most ±30 % of its base over the domain.
+    pub fn seed5(io: LoopIo) -> Self {
+        Self {
+            io,
+            kp0: 0.2,
+            ti0_s: 80.0,
+            td0_s: 0.055,
+            e_scale: 3.0,
+            ec_scale: 0.09,
+            dkp: 0.02,
+            dti_s: 8.0,
+            dtd_s: 0.0055,
+            derivative_filter_s: 0.0,
+        }
+    }
+
+    /// Check every field; the gains must stay positive over the whole fuzzy domain.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        self.io.validate()?;
+        check(self.kp0 - 3.0 * self.dkp.abs() >= 0.0, "kp0", self.kp0)?;
+        check(self.dkp.is_finite(), "dkp", self.dkp)?;
+        check(
+            self.ti0_s - 3.0 * self.dti_s.abs() > 0.0,
+            "ti0_s",
+            self.ti0_s,
+        )?;
+        check(self.dti_s.is_finite(), "dti_s", self.dti_s)?;
+        check(
+            self.td0_s - 3.0 * self.dtd_s.abs() >= 0.0,
+            "td0_s",
+            self.td0_s,
+        )?;
+        check(self.dtd_s.is_finite(), "dtd_s", self.dtd_s)?;
+        check(self.e_scale >= 0.0, "e_scale", self.e_scale)?;
+        check(self.ec_scale >= 0.0, "ec_scale", self.ec_scale)?;
+        check(
+            self.derivative_filter_s >= 0.0,
+            "derivative_filter_s",
+            self.derivative_filter_s,
+        )
+    }
+}
+
+/// Second-order model of a plant, `ÿ = −a0·y − a1·ẏ + b·u + c`, for a sliding-mode law's
+/// equivalent control.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SecondOrderModel {
+    /// Stiffness term a0, in 1/s².
+    pub a0_per_s2: f32,
+    /// Damping term a1, in 1/s.
+    pub a1_per_s: f32,
+    /// Input gain b, output unit/s² per drive unit (nonzero).
+    pub b: f32,
+    /// Constant acceleration c, output unit/s².
+    pub c: f32,
+}
+
+/// Sliding mode (seed 4, any second-order plant): with the tracking error `x̃ = y − r`, the
+/// surface `s = x̃̇ + λ·x̃ + λi·∫x̃ dt` and `u = u_eq − K·sat(s/φ)`, where
+/// `u_eq = (a0·y + a1·ẏ − c + r̈ − λ·x̃̇ − λi·x̃)/b` makes `ṡ = 0` on the model and `sat` is the
+/// unit saturation (boundary layer φ). Drive clamped to the limits (0–100 % for the seed's
+/// interceptor).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlidingModeParams {
+    /// Period, scales and limits.
+    pub io: LoopIo,
+    /// Surface slope λ, in 1/s.
+    pub lambda_per_s: f32,
+    /// Integral term λi of the surface, in 1/s² (0: none).
+    pub lambda_i_per_s2: f32,
+    /// Switching gain K, in the drive unit, multiplied by `sign(b)` so that it always opposes s.
+    pub k: f32,
+    /// Boundary layer φ, output unit/s.
+    pub boundary_layer: f32,
+    /// Model used by the equivalent control.
+    pub model: SecondOrderModel,
+    /// Time constant of the filter on the measured rate ẏ, in s (0: no filter).
+    pub derivative_filter_s: f32,
+}
+
+impl SlidingModeParams {
+    /// Check every field; the first offending one is reported.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        self.io.validate()?;
+        check(self.lambda_per_s >= 0.0, "lambda_per_s", self.lambda_per_s)?;
+        check(
+            self.lambda_i_per_s2 >= 0.0,
+            "lambda_i_per_s2",
+            self.lambda_i_per_s2,
+        )?;
+        check(self.k >= 0.0, "k", self.k)?;
+        check(
+            self.boundary_layer > 0.0,
+            "boundary_layer",
+            self.boundary_layer,
+        )?;
+        let m = &self.model;
+        check(m.a0_per_s2.is_finite(), "model.a0_per_s2", m.a0_per_s2)?;
+        check(m.a1_per_s.is_finite(), "model.a1_per_s", m.a1_per_s)?;
+        check(m.b != 0.0, "model.b", m.b)?;
+        check(m.c.is_finite(), "model.c", m.c)?;
+        check(
+            self.derivative_filter_s >= 0.0,
+            "derivative_filter_s",
+            self.derivative_filter_s,
+        )
+    }
+}
+
+/// A Prandtl–Ishlinskii hysteresis model (seed 5), voltage → displacement:
+/// `x = Σ w_i·p_i`, each play operator `p_i = max(u − r_i, min(u + r_i, p_i(t − T)))`.
+/// Thresholds ascending from `r_0 = 0` (the linear part); every partial sum `w_0 + … + w_i`
+/// positive (a monotone loop, hence an exact inverse).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrandtlIshlinskiiModel {
+    /// Thresholds r_i, in V.
+    pub thresholds_v: heapless::Vec<f32, MAX_PLAY_OPERATORS>,
+    /// Weights w_i, in m/V.
+    pub weights_m_per_v: heapless::Vec<f32, MAX_PLAY_OPERATORS>,
+}
+
+impl PrandtlIshlinskiiModel {
+    /// Check the model: as many weights as thresholds (at least one), `r_0 = 0`, thresholds
+    /// ascending below 30 000 V, partial weight sums positive.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        let n = self.thresholds_v.len();
+        check(
+            n > 0 && self.weights_m_per_v.len() == n,
+            "model.weights_m_per_v",
+            self.weights_m_per_v.len() as f32,
+        )?;
+        let mut previous = 0.0f32;
+        let mut sum = 0.0f32;
+        for (i, (&r, &w)) in self
+            .thresholds_v
+            .iter()
+            .zip(self.weights_m_per_v.iter())
+            .enumerate()
+        {
+            let ordered = if i == 0 { r == 0.0 } else { r > previous };
+            check(ordered && r < 30_000.0, "model.thresholds_v", r)?;
+            sum += w;
+            check(sum > 0.0 && w.is_finite(), "model.weights_m_per_v", w)?;
+            previous = r;
+        }
+        Ok(())
+    }
+}
+
+/// Prandtl–Ishlinskii inverse feedforward plus PI feedback (seed 5), in fixed point on one axis:
+/// `u = Γ⁻¹[x_d] + kp·e + ki·∫e dt`, the analytical inverse `Γ⁻¹` of the model, in volts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrandtlIshlinskiiParams {
+    /// Period, scales (output unit m, drive unit V) and limits (|u| < 30 000 V).
+    pub io: LoopIo,
+    /// Proportional gain, V/m.
+    pub kp_v_per_m: f32,
+    /// Integral gain, V/(m·s).
+    pub ki_v_per_m_s: f32,
+    /// The hysteresis model whose inverse gives the feedforward.
+    pub model: PrandtlIshlinskiiModel,
+}
+
+impl PrandtlIshlinskiiParams {
+    /// Check every field; the first offending one is reported.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        self.io.validate()?;
+        check(self.io.u_min.abs() < 30_000.0, "io.u_min", self.io.u_min)?;
+        check(self.io.u_max.abs() < 30_000.0, "io.u_max", self.io.u_max)?;
+        check(self.kp_v_per_m >= 0.0, "kp_v_per_m", self.kp_v_per_m)?;
+        check(self.ki_v_per_m_s >= 0.0, "ki_v_per_m_s", self.ki_v_per_m_s)?;
+        self.model.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn io() -> LoopIo {
+        LoopIo {
+            dt_s: 1e-3,
+            sensor_lsb: 1e-6,
+            dac_lsb: 1e-3,
+            u_min: 0.0,
+            u_max: 10.0,
+            u_safe: 0.0,
+        }
+    }
+
+    #[test]
+    fn seed5_fuzzy_pid_is_valid_and_bad_fields_are_named() {
+        let p = FuzzyPidParams::seed5(io());
+        assert_eq!(p.validate(), Ok(()));
+        let mut q = p;
+        q.dti_s = 30.0;
+        assert_eq!(q.validate().unwrap_err().field, "ti0_s");
+        let mut q = p;
+        q.io.u_safe = 11.0;
+        assert_eq!(q.validate().unwrap_err().field, "io.u_safe");
+        let mut q = p;
+        q.ec_scale = f32::NAN;
+        assert_eq!(q.validate().unwrap_err().field, "ec_scale");
+    }
+
+    #[test]
+    fn play_model_needs_ascending_thresholds_from_zero_and_positive_sums() {
+        let vec = |v: &[f32]| heapless::Vec::from_slice(v).unwrap();
+        let mut m = PrandtlIshlinskiiModel {
+            thresholds_v: vec(&[0.0, 10.0, 20.0]),
+            weights_m_per_v: vec(&[1e-7, 5e-8, -2e-8]),
+        };
+        assert_eq!(m.validate(), Ok(()));
+        m.thresholds_v = vec(&[0.0, 20.0, 10.0]);
+        assert_eq!(m.validate().unwrap_err().field, "model.thresholds_v");
+        m.thresholds_v = vec(&[0.0, 10.0, 20.0]);
+        m.weights_m_per_v = vec(&[1e-7, -2e-7, 1e-7]);
+        assert_eq!(m.validate().unwrap_err().field, "model.weights_m_per_v");
+        m.weights_m_per_v = vec(&[1e-7]);
+        assert_eq!(m.validate().unwrap_err().field, "model.weights_m_per_v");
+    }
+
+    #[test]
+    fn sliding_mode_needs_a_nonzero_input_gain() {
+        let p = SlidingModeParams {
+            io: io(),
+            lambda_per_s: 5.0,
+            lambda_i_per_s2: 0.0,
+            k: 1.0,
+            boundary_layer: 0.1,
+            model: SecondOrderModel {
+                a0_per_s2: 1.0,
+                a1_per_s: 1.0,
+                b: 0.0,
+                c: 0.0,
+            },
+            derivative_filter_s: 0.0,
+        };
+        assert_eq!(p.validate().unwrap_err().field, "model.b");
+    }
+}
