@@ -15,7 +15,7 @@
 //! error.
 
 use crate::controller::{Controller, StepFlags};
-use crate::loop_io::LoopScale;
+use crate::loop_io::{clamp_nan_low, LoopScale};
 use crate::pid::{bad_config, PidCore, PidGains, RateFilter, RateFilterConfig};
 use plantlab_shared::params::FuzzyPidParams;
 use plantlab_shared::{Channels, ErrorReport};
@@ -88,11 +88,9 @@ const fn merge(kp: &RuleTable, ti: &RuleTable, td: &RuleTable) -> [[[f32; 3]; 7]
 const DOMAIN: f32 = 3.0;
 
 /// Cell index (0…5) and position within it (0…1) of `x` on the domain; NaN counts as −3.
-// max/min rather than clamp: they map NaN to a bound instead of passing it through.
-#[allow(clippy::manual_clamp)]
 #[inline]
 fn cell(x: f32) -> (usize, f32) {
-    let shifted = x.max(-DOMAIN).min(DOMAIN) + DOMAIN;
+    let shifted = clamp_nan_low(x, -DOMAIN, DOMAIN).0 + DOMAIN;
     // `as` truncates toward zero; shifted ∈ [0, 6], so the index is 0…6 before the min.
     let index = (shifted as usize).min(5);
     (index, shifted - index as f32)

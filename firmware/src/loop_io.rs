@@ -15,6 +15,9 @@ pub struct LoopScale {
     pub u_min: f32,
     /// Highest drive, in the drive unit.
     pub u_max: f32,
+    /// Bound of an integral term, in the drive unit: the whole drive range away from zero,
+    /// `max(|u_min|, |u_max|) + (u_max − u_min)`.
+    pub integral_bound: f32,
     sensor_lsb: f32,
     counts_per_drive: f32,
     dac_safe: i32,
@@ -28,6 +31,7 @@ impl LoopScale {
             dt_s: io.dt_s,
             u_min: io.u_min,
             u_max: io.u_max,
+            integral_bound: io.u_max.abs().max(io.u_min.abs()) + (io.u_max - io.u_min),
             sensor_lsb: io.sensor_lsb,
             counts_per_drive,
             dac_safe: to_counts(io.u_safe * counts_per_drive),
@@ -56,11 +60,10 @@ impl LoopScale {
     }
 
     /// `u` clamped to the limits, and whether it was clamped (a NaN gives the lower limit and
-    /// counts as clamped; callers treat non-finite values before).
+    /// counts as clamped).
     #[inline]
     pub fn clamp(&self, u: f32) -> (f32, bool) {
-        let clamped = u.max(self.u_min).min(self.u_max);
-        (clamped, clamped != u)
+        clamp_nan_low(u, self.u_min, self.u_max)
     }
 
     /// Write the drive `u` (already within the limits) as DAC counts to channel 0.
@@ -95,5 +98,20 @@ fn to_counts(v: f32) -> i32 {
         (v + 0.5) as i32
     } else {
         (v - 0.5) as i32
+    }
+}
+
+/// `x` within `[lo, hi]` and whether it was moved; NaN gives `lo`. Comparisons rather than
+/// `f32::max`/`min`, which are library calls on the Cortex-M4.
+#[inline]
+pub fn clamp_nan_low(x: f32, lo: f32, hi: f32) -> (f32, bool) {
+    if x >= lo {
+        if x > hi {
+            (hi, true)
+        } else {
+            (x, false)
+        }
+    } else {
+        (lo, true)
     }
 }

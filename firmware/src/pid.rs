@@ -11,7 +11,7 @@
 //! their resolution in `f32`.
 
 use crate::controller::{Controller, StepFlags};
-use crate::loop_io::LoopScale;
+use crate::loop_io::{clamp_nan_low, LoopScale};
 use plantlab_shared::params::PidParams;
 use plantlab_shared::{Channels, ErrorCode, ErrorReport};
 
@@ -49,7 +49,10 @@ impl RateFilter {
     #[inline]
     pub fn update(&mut self, cfg: &RateFilterConfig, x: i32) -> f32 {
         if self.primed {
-            let raw = (x as i64 - self.previous as i64) as f32 * cfg.count_rate;
+            // Exact below 2^24 counts a period; a jump beyond 2^31 counts saturates (the rate of
+            // a broken sensor only needs to be large, not exact), and no i64 → f32 conversion
+            // (a library call on the M4) is needed.
+            let raw = x.saturating_sub(self.previous) as f32 * cfg.count_rate;
             self.rate += cfg.weight * (raw - self.rate);
         }
         self.previous = x;
@@ -111,9 +114,8 @@ impl PidCore {
         let winding_up = (unclamped >= io.u_max && increment > 0.0)
             || (unclamped <= io.u_min && increment < 0.0);
         if !winding_up {
-            // Never more than the whole drive range away from zero: a bounded state.
-            let bound = io.u_max.abs().max(io.u_min.abs()) + (io.u_max - io.u_min);
-            self.integral = (self.integral + increment).max(-bound).min(bound);
+            let bound = io.integral_bound;
+            self.integral = clamp_nan_low(self.integral + increment, -bound, bound).0;
         }
         PidOutput { u, saturated }
     }

@@ -9,8 +9,10 @@
 //!
 //! Fixed point: operator inputs, thresholds and states are `i32` in the input's LSB (sensor
 //! counts for the inverse, Q15.16 volts for the forward model), so the operators are exact
-//! (saturating adds, no rounding); each weight is a [`Scale`] onto the output's LSB and the sum
-//! is accumulated in `i64`, rounded once per term (≤ n/2 output LSB in all) and saturated.
+//! (saturating adds, no rounding); the weights onto the output's LSB share one binary point
+//! (the largest has 26 significant bits), the products are accumulated exactly in `i64`, and the
+//! sum is rounded once (½ output LSB) and saturated. The weights' rounding adds at most
+//! `|p|·2^-(shift+1)` output LSB a term.
 
 use crate::controller::{Controller, StepFlags};
 use crate::fixed::{saturate_i32, volts_to_q16, Scale, ONE_VOLT};
@@ -26,10 +28,18 @@ use plantlab_shared::{Channels, ErrorCode, ErrorReport};
 pub struct PlayOperators {
     /// Thresholds, input LSB (≥ 0).
     thresholds: [i32; MAX_PLAY_OPERATORS],
-    /// Weights, input LSB → output LSB.
-    weights: [Scale; MAX_PLAY_OPERATORS],
+    /// Weights `mant·2^-shift`, input LSB → output LSB, sharing one shift so that the sum is
+    /// one multiply-accumulate a term and one rounding shift.
+    weights: [i32; MAX_PLAY_OPERATORS],
+    shift: u32,
+    /// Half an output LSB before the shift.
+    half: i64,
     len: usize,
 }
+
+/// Largest weight mantissa, exclusive: with |p| < 2^31 and at most 12 terms the sum stays
+/// below 2^61.
+const WEIGHT_LIMIT: f64 = (1u32 << 26) as f64;
 
 /// Operator states of a [`PlayOperators`] model, input LSB.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -87,21 +97,39 @@ pub fn si_inverse((r, w, len): &SiOperators) -> SiOperators {
 
 impl PlayOperators {
     /// Fixed-point operators from SI ones: `input_lsb` one input LSB and `output_lsb` one output
-    /// LSB, in the SI units of the thresholds and of the weights × thresholds. `None` when a
-    /// threshold or weight is out of range.
+    /// LSB, in the SI units of the thresholds and of the weights × thresholds. The shared shift
+    /// gives the largest weight 26 significant bits. `None` when a threshold or weight is out of
+    /// range.
     pub fn new((r, w, len): &SiOperators, input_lsb: f64, output_lsb: f64) -> Option<Self> {
+        let len = (*len).min(MAX_PLAY_OPERATORS);
+        let scaled = |i: usize| w.get(i).map(|w| w * input_lsb / output_lsb);
+        let largest = (0..len)
+            .filter_map(scaled)
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        if !largest.is_finite() || largest >= WEIGHT_LIMIT {
+            return None;
+        }
+        let mut shift = 0;
+        let mut unit = 1.0;
+        while shift < 62 && largest > 0.0 && largest * unit * 2.0 < WEIGHT_LIMIT {
+            unit *= 2.0;
+            shift += 1;
+        }
         let mut out = Self {
             thresholds: [0; MAX_PLAY_OPERATORS],
-            weights: [Scale::default(); MAX_PLAY_OPERATORS],
-            len: (*len).min(MAX_PLAY_OPERATORS),
+            weights: [0; MAX_PLAY_OPERATORS],
+            shift,
+            half: if shift == 0 { 0 } else { 1i64 << (shift - 1) },
+            len,
         };
-        for i in 0..out.len {
+        for i in 0..len {
             let threshold = r.get(i)? / input_lsb;
             if !(0.0..2.0e9).contains(&threshold) {
                 return None;
             }
             *out.thresholds.get_mut(i)? = (threshold + 0.5) as i32;
-            *out.weights.get_mut(i)? = Scale::new(w.get(i)? * input_lsb / output_lsb)?;
+            let mant = scaled(i)? * unit;
+            *out.weights.get_mut(i)? = if mant >= 0.0 { mant + 0.5 } else { mant - 0.5 } as i32;
         }
         Some(out)
     }
@@ -110,17 +138,14 @@ impl PlayOperators {
     #[inline]
     pub fn output(&self, state: &mut PlayState, x: i32) -> i32 {
         let mut sum = 0i64;
-        for ((p, &r), w) in state
-            .p
-            .iter_mut()
-            .zip(self.thresholds.iter())
-            .zip(self.weights.iter())
-            .take(self.len)
-        {
-            *p = (*p).clamp(x.saturating_sub(r), x.saturating_add(r));
-            sum = sum.saturating_add(w.mul_wide(*p));
+        let thresholds = self.thresholds.get(..self.len).unwrap_or(&[]);
+        for ((p, &r), &w) in state.p.iter_mut().zip(thresholds).zip(&self.weights) {
+            // max(x − r, min(x + r, p)): r ≥ 0, so this is a clamp without its bounds check.
+            *p = (*p).min(x.saturating_add(r)).max(x.saturating_sub(r));
+            // |p·w| < 2^57 and at most 12 terms: no overflow.
+            sum += *p as i64 * w as i64;
         }
-        saturate_i32(sum)
+        saturate_i32((sum + self.half) >> self.shift)
     }
 }
 

@@ -3,9 +3,8 @@
 //! Tracking error `x̃ = y − r`, surface `s = x̃̇ + λ·x̃ + λi·∫x̃ dt`, drive
 //! `u = u_eq − K·sign(b)·sat(s/φ)` with the equivalent control of the model
 //! `ÿ = −a0·y − a1·ẏ + b·u + c`: `u_eq = (a0·y + a1·ẏ − c + r̈ − λ·x̃̇ − λi·x̃)/b`, so that on the
-//! model `ṡ = −|b|·K·sat(s/φ)`. `ẏ` is the filtered backward difference of the measurement,
-//! `ṙ` and `r̈` the backward differences of the reference (zero until two and three samples have
-//! arrived). The integral of `x̃` is frozen while the drive is at a limit (anti-windup).
+//! model `ṡ = −|b|·K·sat(s/φ)`. `ẏ`, `ṙ` and `r̈` are filtered backward differences of the
+//! measurement and the reference (zero until two and three samples have arrived). The integral of `x̃` is frozen while the drive is at a limit (anti-windup).
 
 use crate::controller::{Controller, StepFlags};
 use crate::loop_io::LoopScale;
@@ -28,35 +27,37 @@ struct SlidingModeConfig {
     inv_dt: f32,
     /// One count per period, output unit/s.
     count_rate: f32,
+    /// `dt/(tf + dt)` of the derivative filter.
+    filter_weight: f32,
 }
 
-/// Backward differences of the reference: `ṙ` from the second sample on, `r̈` from the third.
+/// Filtered backward differences of the reference: `ṙ` from the second sample on, `r̈` from
+/// the third, each through the same first-order filter as `ẏ` (a reference in counts has
+/// rounding steps that a raw second difference amplifies by `1/dt²`).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct ReferenceDerivatives {
     previous: i32,
-    previous_rate: f32,
+    rate: f32,
+    accel: f32,
     samples: u8,
 }
 
 impl ReferenceDerivatives {
-    /// Take the next reference sample (counts; `count_rate` = lsb/dt); returns `(ṙ, r̈)` in
-    /// output unit/s and /s².
+    /// Take the next reference sample (counts); returns `(ṙ, r̈)` in output unit/s and /s².
     #[inline]
-    fn update(&mut self, r: i32, count_rate: f32, inv_dt: f32) -> (f32, f32) {
-        let rate = if self.samples >= 1 {
-            (r as i64 - self.previous as i64) as f32 * count_rate
-        } else {
-            0.0
-        };
-        let accel = if self.samples >= 2 {
-            (rate - self.previous_rate) * inv_dt
-        } else {
-            0.0
-        };
+    fn update(&mut self, r: i32, cfg: &SlidingModeConfig) -> (f32, f32) {
+        if self.samples >= 1 {
+            let raw_rate = r.saturating_sub(self.previous) as f32 * cfg.count_rate;
+            let previous_rate = self.rate;
+            self.rate += cfg.filter_weight * (raw_rate - self.rate);
+            if self.samples >= 2 {
+                let raw_accel = (self.rate - previous_rate) * cfg.inv_dt;
+                self.accel += cfg.filter_weight * (raw_accel - self.accel);
+            }
+        }
         self.previous = r;
-        self.previous_rate = rate;
         self.samples = self.samples.saturating_add(1).min(2);
-        (rate, accel)
+        (self.rate, self.accel)
     }
 }
 
@@ -98,6 +99,7 @@ impl SlidingMode {
                 inv_b: 1.0 / m.b,
                 inv_dt: 1.0 / p.io.dt_s,
                 count_rate: p.io.sensor_lsb / p.io.dt_s,
+                filter_weight: p.io.dt_s / (p.io.dt_s + p.derivative_filter_s),
             },
             y_filter: RateFilterConfig::new(p.io.dt_s, p.derivative_filter_s, p.io.sensor_lsb),
             state: SlidingModeState::default(),
@@ -119,7 +121,7 @@ impl Controller for SlidingMode {
         let c = &self.cfg;
         let st = &mut self.state;
         let y_dot = st.y_rate.update(&self.y_filter, y_counts);
-        let (r_dot, r_ddot) = st.reference.update(r_counts, c.count_rate, c.inv_dt);
+        let (r_dot, r_ddot) = st.reference.update(r_counts, c);
         let y = self.io.to_si(y_counts);
         let error = self.io.to_si(y_counts.saturating_sub(r_counts));
         let error_dot = y_dot - r_dot;
@@ -162,7 +164,6 @@ mod tests {
     use crate::pid::tests::io;
     use plantlab_shared::params::SecondOrderModel;
     use proptest::prelude::*;
-    use std::vec::Vec;
 
     /// An interceptor-like loop: drive 0–100 %, output in degrees, one count 1e-4 °.
     fn params() -> SlidingModeParams {
@@ -188,7 +189,9 @@ mod tests {
     struct Reference {
         y_prev: Option<f64>,
         y_rate: f64,
-        r_hist: Vec<f64>,
+        r_prev: Option<f64>,
+        r_rate: Option<f64>,
+        r_filtered: (f64, f64),
         integral: f64,
         saturated: bool,
     }
@@ -201,15 +204,18 @@ mod tests {
                 self.y_rate += dt / (tf + dt) * ((y - prev) / dt - self.y_rate);
             }
             self.y_prev = Some(y);
-            self.r_hist.push(r);
-            let n = self.r_hist.len();
-            let rd = |k: usize| (self.r_hist[k] - self.r_hist[k - 1]) / dt;
-            let r_dot = if n >= 2 { rd(n - 1) } else { 0.0 };
-            let r_ddot = if n >= 3 {
-                (rd(n - 1) - rd(n - 2)) / dt
-            } else {
-                0.0
-            };
+            let w = dt / (tf + dt);
+            if let Some(prev) = self.r_prev {
+                let previous_rate = self.r_filtered.0;
+                self.r_filtered.0 += w * ((r - prev) / dt - self.r_filtered.0);
+                if self.r_rate.is_some() {
+                    let raw = (self.r_filtered.0 - previous_rate) / dt;
+                    self.r_filtered.1 += w * (raw - self.r_filtered.1);
+                }
+                self.r_rate = Some(self.r_filtered.0);
+            }
+            self.r_prev = Some(r);
+            let (r_dot, r_ddot) = self.r_filtered;
             let m = &p.model;
             let (lam, lam_i) = (p.lambda_per_s as f64, p.lambda_i_per_s2 as f64);
             let (e, e_dot) = (y - r, self.y_rate - r_dot);
@@ -242,7 +248,9 @@ mod tests {
         let mut reference = Reference {
             y_prev: None,
             y_rate: 0.0,
-            r_hist: Vec::new(),
+            r_prev: None,
+            r_rate: None,
+            r_filtered: (0.0, 0.0),
             integral: 0.0,
             saturated: false,
         };
@@ -268,12 +276,16 @@ mod tests {
 
     #[test]
     fn reference_derivatives_start_without_a_kick() {
+        let mut p = params();
+        p.derivative_filter_s = 0.0;
+        let law = SlidingMode::new(&p).unwrap();
         let mut d = ReferenceDerivatives::default();
-        assert_eq!(d.update(5000, 1.0, 1e3), (0.0, 0.0));
-        assert_eq!(d.update(5001, 1.0, 1e3).1, 0.0);
-        let (rate, accel) = d.update(5002, 1.0, 1e3);
+        // 1 count = 1e-4 ° per ms: 0.1 °/s.
+        assert_eq!(d.update(5000, &law.cfg), (0.0, 0.0));
+        assert_eq!(d.update(5001, &law.cfg).1, 0.0);
+        let (rate, accel) = d.update(5002, &law.cfg);
         assert!(
-            (rate - 1.0).abs() < 1e-2 && accel.abs() < 20.0,
+            (rate - 0.1).abs() < 1e-4 && accel.abs() < 1e-2,
             "{rate} {accel}"
         );
     }

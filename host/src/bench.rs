@@ -3,6 +3,7 @@
 //! target are available (skipped with a note otherwise, or with `--no-qemu`).
 
 use crate::demo::{demo_plant, Trajectory, DT_S};
+use crate::law_cost;
 use plantlab_hil::plant::piezo_stage::PiezoStage;
 use plantlab_hil::qemu::{self, Qemu, QemuOptions};
 use plantlab_hil::runner::{RunOptions, RunStats};
@@ -208,13 +209,34 @@ fn qemu_figures(
     note(&format!("QEMU lockstep, {} steps …", opts.qemu_steps));
     let elf = qemu::build_firmware(qemu::FIRMWARE_BIN)?;
     let size = qemu::image_size(&elf)?;
+    note(&format!(
+        "QEMU, every law for {} scripted steps …",
+        opts.qemu_steps
+    ));
+    let laws = law_cost::measure_law_costs(elf.clone(), opts.qemu_steps)?;
     let run = measure_lockstep(&FirmwareChoice::Qemu { elf: Some(elf) }, opts.qemu_steps)?;
     let shift = run.icount_shift.unwrap_or(qemu::ICOUNT_SHIFT);
     let instructions = |ticks| qemu::ticks_to_instructions(ticks, run.cost_clock_hz, shift);
     note(&format!("QEMU echo, {} round trips …", opts.qemu_steps));
     let ceiling = echo_ceiling(opts.qemu_steps, sensor)?;
     let steps_per_s = run.stats.steps_per_s();
-    Ok(vec![
+    let mut figures = Vec::new();
+    for (script, cost) in laws {
+        figures.push(Figure::new(
+            &format!("mcu_{}_instructions", script.name),
+            cost.max.round(),
+            &format!(
+                "instructions (max per step, {}, Cortex-M4, QEMU icount)",
+                script.what
+            ),
+        ));
+        figures.push(Figure::new(
+            &format!("mcu_{}_instructions_mean", script.name),
+            cost.mean.round(),
+            "instructions (mean per step)",
+        ));
+    }
+    figures.extend([
         Figure::new("hil_qemu_steps_per_s", steps_per_s.round(), "steps/s"),
         Figure::new(
             "hil_qemu_echo_ceiling_per_s",
@@ -238,5 +260,6 @@ fn qemu_figures(
         ),
         Figure::new("mcu_flash_bytes", size.flash as f64, "bytes"),
         Figure::new("mcu_static_ram_bytes", size.static_ram as f64, "bytes"),
-    ])
+    ]);
+    Ok(figures)
 }

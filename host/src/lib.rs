@@ -2,6 +2,7 @@
 //!
 //! - [`demo`]: the main job, the seed-1 piezo-stage experiment closed loop.
 //! - [`mod@bench`]: the benchmarks behind `plantlab bench`.
+//! - [`law_cost`]: every control law driven by a scripted Sensor sequence, and its step cost.
 //! - [`plot`]: SVG figures.
 //! - [`table`]: numeric tables read from data files, with file:line:column errors.
 //! - [`identify`]: identification methods and their search spaces.
@@ -9,5 +10,6 @@
 pub mod bench;
 pub mod demo;
 pub mod identify;
+pub mod law_cost;
 pub mod plot;
 pub mod table;

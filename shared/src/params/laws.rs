@@ -12,7 +12,9 @@ use serde::{Deserialize, Serialize};
 /// Most play operators of a Prandtl–Ishlinskii model carried by a Configure frame.
 pub const MAX_PLAY_OPERATORS: usize = 12;
 
-/// Check one field: `ok` and a finite `value`, or the field's name and value.
+/// Check one field: `ok` and a finite `value`, or the field's name and value. Not inlined:
+/// configuration is no hot path, and the MCU flash is small.
+#[inline(never)]
 fn check(ok: bool, field: &'static str, value: f32) -> Result<(), InvalidParam> {
     if ok && value.is_finite() {
         Ok(())
@@ -204,7 +206,7 @@ pub struct SlidingModeParams {
     pub boundary_layer: f32,
     /// Model used by the equivalent control.
     pub model: SecondOrderModel,
-    /// Time constant of the filter on the measured rate ẏ, in s (0: no filter).
+    /// Time constant of the filter on ẏ, ṙ and r̈, in s (0: no filter).
     pub derivative_filter_s: f32,
 }
 
