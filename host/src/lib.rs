@@ -4,6 +4,7 @@
 //! - [`mod@bench`]: the benchmarks behind `plantlab bench`.
 //! - [`law_cost`]: every control law driven by a scripted Sensor sequence, and its step cost.
 //! - [`plot`]: SVG figures.
+//! - [`tuning`]: tuning rules (Ziegler–Nichols).
 //! - [`table`]: numeric tables read from data files, with file:line:column errors.
 //! - [`identify`]: identification methods and their search spaces.
 
@@ -13,3 +14,4 @@ pub mod identify;
 pub mod law_cost;
 pub mod plot;
 pub mod table;
+pub mod tuning;
