@@ -1,5 +1,6 @@
 //! The `Controller` trait every control law implements, and the run-time law selection.
 
+use crate::cascade::Cascade;
 use crate::fuzzy_pid::FuzzyPid;
 use crate::pid::Pid;
 use crate::piezo_stage::PiezoStage;
@@ -98,6 +99,8 @@ laws! {
     SlidingMode(SlidingMode),
     /// Prandtl–Ishlinskii inverse feedforward + PI, see [`PrandtlIshlinskii`].
     PrandtlIshlinskii(PrandtlIshlinskii),
+    /// Inner–outer cascade, see [`Cascade`].
+    Cascade(Cascade),
 }
 
 /// [`plantlab_shared::Hello::capabilities`] bits of the laws this build runs: bit `i` for the
@@ -110,6 +113,6 @@ mod tests {
 
     #[test]
     fn every_law_is_a_capability() {
-        assert_eq!(CAPABILITIES, 0b11_1111);
+        assert_eq!(CAPABILITIES, 0b111_1111);
     }
 }

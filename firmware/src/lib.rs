@@ -15,6 +15,7 @@
 //! - [`sliding_mode`]: sliding mode with a boundary layer on a second-order model (seed 4).
 //! - [`play_operator`]: Prandtl–Ishlinskii model, its analytical inverse, and the inverse
 //!   feedforward + PI law (seed 5), in fixed point.
+//! - [`cascade`]: inner PD + outer PI cascade, torque or rotor PWM output (seed 3).
 //! - [`controller`]: the [`controller::Controller`] trait and the run-time [`controller::Law`].
 //! - [`app`]: handshake, configuration, lockstep and failsafe over any byte transport.
 //! - `mps2` (bare-metal targets only): UART and SysTick of QEMU's mps2-an386, for the binaries.
@@ -32,6 +33,7 @@ extern crate std;
 
 pub mod app;
 pub mod bouc_wen;
+pub mod cascade;
 pub mod controller;
 pub mod fixed;
 pub mod fuzzy_pid;

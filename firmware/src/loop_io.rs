@@ -93,7 +93,7 @@ impl LoopScale {
 /// Round to the nearest count; `as` saturates at the `i32` range (and the limits are validated
 /// to lie inside it).
 #[inline]
-fn to_counts(v: f32) -> i32 {
+pub(crate) fn to_counts(v: f32) -> i32 {
     if v >= 0.0 {
         (v + 0.5) as i32
     } else {

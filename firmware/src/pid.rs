@@ -124,6 +124,11 @@ impl PidCore {
     pub fn integral(&self) -> f32 {
         self.integral
     }
+
+    /// Filtered rate of the measurement at the last step, output unit/s.
+    pub fn rate(&self) -> f32 {
+        self.rate.rate
+    }
 }
 
 /// The configured PID law on channel 0, with its state.

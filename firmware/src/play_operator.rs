@@ -5,7 +5,7 @@
 //! x + r)`; the model is `y = Σ w_i·p_i`. For thresholds `0 = r_0 < r_1 < …` and partial sums
 //! `S_i = w_0 + … + w_i > 0`, the inverse is again a Prandtl–Ishlinskii model (Kuhnen's
 //! analytical inverse) with thresholds `r'_i = Σ_{j≤i} w_j·(r_i − r_j)` and weights
-//! `w'_0 = 1/w_0`, `w'_i = −w_i/(S_i·S_{i−1})`; it is computed once, at configuration, in f64.
+//! `w'_0 = 1/w_0`, `w'_i = −w_i/(S_i·S_{i−1})`; it is computed once, at configuration.
 //!
 //! Fixed point: operator inputs, thresholds and states are `i32` in the input's LSB (sensor
 //! counts for the inverse, Q15.16 volts for the forward model), so the operators are exact
@@ -39,7 +39,7 @@ pub struct PlayOperators {
 
 /// Largest weight mantissa, exclusive: with |p| < 2^31 and at most 12 terms the sum stays
 /// below 2^61.
-const WEIGHT_LIMIT: f64 = (1u32 << 26) as f64;
+const WEIGHT_LIMIT: f32 = (1u32 << 26) as f32;
 
 /// Operator states of a [`PlayOperators`] model, input LSB.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -47,10 +47,12 @@ pub struct PlayState {
     p: [i32; MAX_PLAY_OPERATORS],
 }
 
-/// f64 thresholds and weights of the model in SI units (V, m/V) and its inverse (m, V/m).
-pub type SiOperators = ([f64; MAX_PLAY_OPERATORS], [f64; MAX_PLAY_OPERATORS], usize);
+/// Thresholds, weights and count of a model in SI units (V, m/V) or of its inverse (m, V/m).
+/// `f32`, as the MCU's FPU computes them (hardware single precision keeps the configuration
+/// code small; 24-bit weights are well inside the fixed-point error budget).
+pub type SiOperators = ([f32; MAX_PLAY_OPERATORS], [f32; MAX_PLAY_OPERATORS], usize);
 
-/// The model's thresholds and weights in f64 (validated model).
+/// The model's thresholds and weights (validated model).
 pub fn si_model(model: &PrandtlIshlinskiiModel) -> SiOperators {
     let mut r = [0.0; MAX_PLAY_OPERATORS];
     let mut w = [0.0; MAX_PLAY_OPERATORS];
@@ -62,7 +64,7 @@ pub fn si_model(model: &PrandtlIshlinskiiModel) -> SiOperators {
         .enumerate()
     {
         if let (Some(rs), Some(ws)) = (r.get_mut(i), w.get_mut(i)) {
-            (*rs, *ws) = (ri as f64, wi as f64);
+            (*rs, *ws) = (ri, wi);
         }
     }
     (r, w, len)
@@ -78,7 +80,7 @@ pub fn si_inverse((r, w, len): &SiOperators) -> SiOperators {
             r.get(i).copied().unwrap_or(0.0),
             w.get(i).copied().unwrap_or(0.0),
         );
-        let shifted: f64 = (0..=i)
+        let shifted: f32 = (0..=i)
             .map(|j| w.get(j).copied().unwrap_or(0.0) * (ri - r.get(j).copied().unwrap_or(0.0)))
             .sum();
         let sum = sum_prev + wi;
@@ -100,17 +102,17 @@ impl PlayOperators {
     /// LSB, in the SI units of the thresholds and of the weights × thresholds. The shared shift
     /// gives the largest weight 26 significant bits. `None` when a threshold or weight is out of
     /// range.
-    pub fn new((r, w, len): &SiOperators, input_lsb: f64, output_lsb: f64) -> Option<Self> {
+    pub fn new((r, w, len): &SiOperators, input_lsb: f32, output_lsb: f32) -> Option<Self> {
         let len = (*len).min(MAX_PLAY_OPERATORS);
         let scaled = |i: usize| w.get(i).map(|w| w * input_lsb / output_lsb);
         let largest = (0..len)
             .filter_map(scaled)
-            .fold(0.0f64, |m, v| m.max(v.abs()));
+            .fold(0.0f32, |m, v| m.max(v.abs()));
         if !largest.is_finite() || largest >= WEIGHT_LIMIT {
             return None;
         }
         let mut shift = 0;
-        let mut unit = 1.0;
+        let mut unit = 1.0f32;
         while shift < 62 && largest > 0.0 && largest * unit * 2.0 < WEIGHT_LIMIT {
             unit *= 2.0;
             shift += 1;
@@ -173,8 +175,8 @@ impl PrandtlIshlinskii {
         let io = &p.io;
         let inverse = PlayOperators::new(
             &si_inverse(&si_model(&p.model)),
-            io.sensor_lsb as f64,
-            1.0 / ONE_VOLT as f64,
+            io.sensor_lsb,
+            1.0 / ONE_VOLT as f32,
         )
         .ok_or(bad(
             "model.weights_m_per_v",
@@ -277,23 +279,55 @@ pub(crate) mod tests {
         }
     }
 
+    /// Thresholds and weights in f64.
+    type Operators64 = (Vec<f64>, Vec<f64>);
+
+    fn model64() -> Operators64 {
+        let m = model();
+        let r = m.thresholds_v.iter().map(|&v| v as f64).collect();
+        let w = m.weights_m_per_v.iter().map(|&v| v as f64).collect();
+        (r, w)
+    }
+
+    /// Kuhnen's inverse in f64, from the formulas.
+    fn inverse64((r, w): &Operators64) -> Operators64 {
+        let sums: Vec<f64> = w
+            .iter()
+            .scan(0.0, |s, &wi| {
+                *s += wi;
+                Some(*s)
+            })
+            .collect();
+        let r_inv = (0..r.len())
+            .map(|i| (0..=i).map(|j| w[j] * (r[i] - r[j])).sum())
+            .collect();
+        let w_inv = (0..w.len())
+            .map(|i| {
+                if i == 0 {
+                    1.0 / w[0]
+                } else {
+                    -w[i] / (sums[i] * sums[i - 1])
+                }
+            })
+            .collect();
+        (r_inv, w_inv)
+    }
+
     /// A play-operator model in f64.
     struct Reference {
-        ops: SiOperators,
-        p: [f64; MAX_PLAY_OPERATORS],
+        ops: Operators64,
+        p: Vec<f64>,
     }
 
     impl Reference {
-        fn new(ops: SiOperators) -> Self {
-            Self {
-                ops,
-                p: [0.0; MAX_PLAY_OPERATORS],
-            }
+        fn new(ops: Operators64) -> Self {
+            let p = std::vec![0.0; ops.0.len()];
+            Self { ops, p }
         }
         fn output(&mut self, x: f64) -> f64 {
-            let (r, w, n) = &self.ops;
+            let (r, w) = &self.ops;
             let mut y = 0.0;
-            for i in 0..*n {
+            for i in 0..r.len() {
                 self.p[i] = self.p[i].clamp(x - r[i], x + r[i]);
                 y += w[i] * self.p[i];
             }
@@ -321,8 +355,8 @@ pub(crate) mod tests {
 
     #[test]
     fn analytical_inverse_undoes_the_model_in_f64() {
-        let ops = si_model(&model());
-        let mut inverse = Reference::new(si_inverse(&ops));
+        let ops = model64();
+        let mut inverse = Reference::new(inverse64(&ops));
         let mut forward = Reference::new(ops);
         let mut worst = 0.0f64;
         for x in trajectory() {
@@ -334,14 +368,18 @@ pub(crate) mod tests {
     }
 
     /// Fixed-point inverse against the f64 inverse: within the rounding of the thresholds to
-    /// counts (½ count each, times |w'_i|) plus ½ Q15.16 LSB per term.
+    /// counts (½ count each, times |w'_i|), the weights' f32 rounding and ½ Q15.16 LSB.
     #[test]
     fn fixed_point_inverse_tracks_f64_inverse() {
-        let inv_si = si_inverse(&si_model(&model()));
-        let fixed = PlayOperators::new(&inv_si, 1e-7, 1.0 / 65_536.0).unwrap();
+        let fixed =
+            PlayOperators::new(&si_inverse(&si_model(&model())), 1e-7, 1.0 / 65_536.0).unwrap();
+        let inv64 = inverse64(&model64());
+        // Threshold rounding, the sum's rounding, and 2^-24 relative on each weight (f32
+        // configuration) over inputs of up to 5 500 counts.
+        let weight_error: f64 = inv64.1.iter().map(|w| w.abs() * 5.5e-4 * 6e-8).sum();
         let bound: f64 =
-            (1..10).map(|i| inv_si.1[i].abs() * 0.5e-7).sum::<f64>() + 10.0 * 0.5 / 65_536.0;
-        let mut reference = Reference::new(inv_si);
+            (1..10).map(|i| inv64.1[i].abs() * 0.5e-7).sum::<f64>() + 0.5 / 65_536.0 + weight_error;
+        let mut reference = Reference::new(inv64);
         let mut state = PlayState::default();
         let mut worst = 0.0f64;
         for x in trajectory() {

@@ -10,8 +10,9 @@ use plantlab_hil::qemu;
 use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_hil::transport::{LinkError, Transport};
 use plantlab_shared::params::{
-    FuzzyPidParams, LoopIo, PidParams, PiezoStageParams, PrandtlIshlinskiiModel,
-    PrandtlIshlinskiiParams, SecondOrderModel, SlidingModeParams,
+    CascadeOutput, CascadeParams, FuzzyPidParams, LoopIo, PidParams, PiezoStageParams,
+    PrandtlIshlinskiiModel, PrandtlIshlinskiiParams, SecondOrderModel, SlidingModeParams,
+    ThrustMap,
 };
 use plantlab_shared::{Actuate, Channels, Configure, ControllerConfig, Frame, Sensor};
 use std::f64::consts::PI;
@@ -126,6 +127,20 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
         ki_v_per_m_s: 2e7,
         model: seed5_play_model(),
     };
+    let cascade = CascadeParams {
+        io: LoopIo {
+            sensor_lsb: 1e-5,
+            dac_lsb: 1.0,
+            ..loop_io()
+        },
+        inner_kp: 8.0,
+        inner_kd_s: 2.62,
+        outer_kp: 0.8,
+        outer_ki_per_s: 3.5,
+        inner_reference_limit: 0.5,
+        derivative_filter_s: 2e-3,
+        output: CascadeOutput::DifferentialThrust(ThrustMap::SEED3),
+    };
     vec![
         LawScript {
             name: "bw_inverse_pi",
@@ -156,6 +171,12 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
             what: "Prandtl–Ishlinskii inverse (10 operators) + PI, one axis",
             controller: ControllerConfig::PrandtlIshlinskii(play),
             sensors: tracking_script(steps, 1e-4, 1, 3_000.0),
+        },
+        LawScript {
+            name: "cascade",
+            what: "inner PD + outer PI cascade, 1-DOF multirotor with its PWM map",
+            controller: ControllerConfig::Cascade(cascade),
+            sensors: tracking_script(steps, 1e-3, 1, 10_000.0),
         },
     ]
 }

@@ -16,7 +16,8 @@
 //! gives, as on a real board: compact frames and a bit-exact fixed-point path.
 
 use crate::params::{
-    FuzzyPidParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams, SlidingModeParams,
+    CascadeParams, FuzzyPidParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams,
+    SlidingModeParams,
 };
 use serde::{Deserialize, Serialize};
 
@@ -47,7 +48,10 @@ dtd_s:f32,derivative_filter_s:f32},\
 SlidingMode{io:LoopIo,lambda_per_s:f32,lambda_i_per_s2:f32,k:f32,boundary_layer:f32,\
 model:{a0_per_s2:f32,a1_per_s:f32,b:f32,c:f32},derivative_filter_s:f32},\
 PrandtlIshlinskii{io:LoopIo,kp_v_per_m:f32,ki_v_per_m_s:f32,\
-model:{thresholds_v:vec12<f32>,weights_m_per_v:vec12<f32>}}}};\
+model:{thresholds_v:vec12<f32>,weights_m_per_v:vec12<f32>}},\
+Cascade{io:LoopIo,inner_kp:f32,inner_kd_s:f32,outer_kp:f32,outer_ki_per_s:f32,\
+inner_reference_limit:f32,derivative_filter_s:f32,output:enum{Torque,DifferentialThrust{\
+arm_m:f32,hover_thrust_g:f32,slope_g_per_us:f32,offset_g:f32,pwm_min_us:f32,pwm_max_us:f32}}}}};\
 Sensor{seq:u32,t_us:u32,y:vec4<i32>,r:vec4<i32>};\
 Actuate{seq:u32,u:vec4<i32>,cost:u32,flags:u8};\
 Status{configured:bool,failsafe:bool,counters:{frames_ok:u32,bad_cobs:u32,bad_crc:u32,\
@@ -167,6 +171,8 @@ pub enum ControllerConfig {
     SlidingMode(SlidingModeParams),
     /// Prandtl–Ishlinskii inverse feedforward plus PI (seed 5), see [`PrandtlIshlinskiiParams`].
     PrandtlIshlinskii(PrandtlIshlinskiiParams),
+    /// Inner–outer cascade (seed 3), see [`CascadeParams`].
+    Cascade(CascadeParams),
 }
 
 /// Select and parameterise the firmware's control law.

@@ -1,6 +1,5 @@
 //! Parameters of the control laws beyond the seed-1 stage: PID, fuzzy self-tuning PID, sliding
-//! mode, the Prandtl–Ishlinskii inverse feedforward, the inner–outer cascade and the two-link
-//! arm's task-space laws. SI units throughout; a field's unit is in its name or doc comment.
+//! mode, the Prandtl–Ishlinskii inverse feedforward and the inner–outer cascade. SI units throughout; a field's unit is in its name or doc comment.
 //!
 //! The single-loop laws read channel 0 of a Sensor frame (`y`, `r`) and drive channel 0 of the
 //! Actuate frame; their measured quantity may be anything (metres, degrees, radians), called
@@ -304,6 +303,122 @@ impl PrandtlIshlinskiiParams {
         check(self.kp_v_per_m >= 0.0, "kp_v_per_m", self.kp_v_per_m)?;
         check(self.ki_v_per_m_s >= 0.0, "ki_v_per_m_s", self.ki_v_per_m_s)?;
         self.model.validate()
+    }
+}
+
+/// Rotor thrust map `thrust = slope·pulse + offset` of a 1-DOF multirotor rig (seed 3: T-motor
+/// 2213, `thrust = 1.361·PWM − 257.58` g), two rotors at ±`arm_m` from the pivot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ThrustMap {
+    /// Distance of each rotor from the pivot, in m.
+    pub arm_m: f32,
+    /// Thrust of each rotor at zero torque, in g.
+    pub hover_thrust_g: f32,
+    /// Thrust slope, g per µs of PWM.
+    pub slope_g_per_us: f32,
+    /// Thrust at PWM = 0 µs (the map's intercept), in g.
+    pub offset_g: f32,
+    /// Lowest PWM pulse (motors idle, also the failsafe pulse), in µs.
+    pub pwm_min_us: f32,
+    /// Highest PWM pulse, in µs.
+    pub pwm_max_us: f32,
+}
+
+impl ThrustMap {
+    /// The seed-3 rig: T-motor 2213 map, 0.25 m arms, 300 g hover thrust, 1000–2000 µs ESCs.
+    /// The seed's PWM is read as µs above the 1000 µs idle pulse (read as the absolute pulse,
+    /// the map would give 1.1 kg at idle), so the intercept at a 0 µs pulse is
+    /// −257.58 − 1.361·1000 = −1618.58 g.
+    pub const SEED3: Self = Self {
+        arm_m: 0.25,
+        hover_thrust_g: 300.0,
+        slope_g_per_us: 1.361,
+        offset_g: -1618.58,
+        pwm_min_us: 1000.0,
+        pwm_max_us: 2000.0,
+    };
+}
+
+/// What the cascade drives.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum CascadeOutput {
+    /// Channel 0: the torque, in DAC counts of `io.dac_lsb` N·m.
+    Torque,
+    /// Channels 0 and 1: the PWM pulses of the two rotors, in DAC counts of `io.dac_lsb` µs;
+    /// rotor 0 adds thrust for positive torque, rotor 1 removes it.
+    DifferentialThrust(ThrustMap),
+}
+
+/// Inner–outer cascade (seed 3): an inner PD stabilises the plant,
+/// `τ = kp_in·(v − θ) − kd_in·θ̇_f`, and an outer PI designed on the identified inner loop sets
+/// its reference, `v = kp_out·e + ki_out·∫e dt` with `e = r − θ`, `|v| ≤ v_max`. Channel 0 of
+/// a Sensor frame carries θ and its reference.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CascadeParams {
+    /// Period, scales (output unit rad, drive unit N·m) and torque limits.
+    pub io: LoopIo,
+    /// Inner proportional gain, N·m/rad.
+    pub inner_kp: f32,
+    /// Inner derivative gain, N·m·s/rad.
+    pub inner_kd_s: f32,
+    /// Outer proportional gain (rad of inner reference per rad of error).
+    pub outer_kp: f32,
+    /// Outer integral gain, 1/s.
+    pub outer_ki_per_s: f32,
+    /// Bound of the inner loop's reference v, in rad.
+    pub inner_reference_limit: f32,
+    /// Time constant of the filter on θ̇, in s (0: no filter).
+    pub derivative_filter_s: f32,
+    /// Torque output or rotor PWM pulses.
+    pub output: CascadeOutput,
+}
+
+impl CascadeParams {
+    /// Check every field; the first offending one is reported.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        self.io.validate()?;
+        check(self.inner_kp >= 0.0, "inner_kp", self.inner_kp)?;
+        check(self.inner_kd_s >= 0.0, "inner_kd_s", self.inner_kd_s)?;
+        check(self.outer_kp >= 0.0, "outer_kp", self.outer_kp)?;
+        check(
+            self.outer_ki_per_s >= 0.0,
+            "outer_ki_per_s",
+            self.outer_ki_per_s,
+        )?;
+        check(
+            self.inner_reference_limit > 0.0,
+            "inner_reference_limit",
+            self.inner_reference_limit,
+        )?;
+        check(
+            self.derivative_filter_s >= 0.0,
+            "derivative_filter_s",
+            self.derivative_filter_s,
+        )?;
+        if let CascadeOutput::DifferentialThrust(m) = &self.output {
+            check(m.arm_m > 0.0, "output.arm_m", m.arm_m)?;
+            check(
+                m.hover_thrust_g >= 0.0,
+                "output.hover_thrust_g",
+                m.hover_thrust_g,
+            )?;
+            check(
+                m.slope_g_per_us > 0.0,
+                "output.slope_g_per_us",
+                m.slope_g_per_us,
+            )?;
+            check(m.offset_g.is_finite(), "output.offset_g", m.offset_g)?;
+            let counts = |v: f32| (v / self.io.dac_lsb).abs() < 2.0e9;
+            check(counts(m.pwm_min_us), "output.pwm_min_us", m.pwm_min_us)?;
+            check(
+                m.pwm_max_us > m.pwm_min_us && counts(m.pwm_max_us),
+                "output.pwm_max_us",
+                m.pwm_max_us,
+            )?;
+        }
+        Ok(())
     }
 }
 
