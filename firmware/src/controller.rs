@@ -6,6 +6,7 @@ use crate::pid::Pid;
 use crate::piezo_stage::PiezoStage;
 use crate::play_operator::PrandtlIshlinskii;
 use crate::sliding_mode::SlidingMode;
+use crate::task_space::TaskSpace;
 use plantlab_shared::{Channels, ControllerConfig, ErrorReport};
 
 /// Result flags of one control step (a subset of [`plantlab_shared::ActuateFlags`]).
@@ -101,6 +102,8 @@ laws! {
     PrandtlIshlinskii(PrandtlIshlinskii),
     /// Inner–outer cascade, see [`Cascade`].
     Cascade(Cascade),
+    /// Task-space control of a two-link arm, see [`TaskSpace`].
+    TaskSpace(TaskSpace),
 }
 
 /// [`plantlab_shared::Hello::capabilities`] bits of the laws this build runs: bit `i` for the
@@ -113,6 +116,6 @@ mod tests {
 
     #[test]
     fn every_law_is_a_capability() {
-        assert_eq!(CAPABILITIES, 0b111_1111);
+        assert_eq!(CAPABILITIES, 0b1111_1111);
     }
 }

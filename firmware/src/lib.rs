@@ -16,6 +16,9 @@
 //! - [`play_operator`]: Prandtl–Ishlinskii model, its analytical inverse, and the inverse
 //!   feedforward + PI law (seed 5), in fixed point.
 //! - [`cascade`]: inner PD + outer PI cascade, torque or rotor PWM output (seed 3).
+//! - [`task_space`], [`lugre`], [`rbf`]: the two-link arm's task-space laws (TJ, MTJ, computed
+//!   torque) and their LuGre and adaptive-RBF friction compensators (seed 2).
+//! - [`fastmath`]: `f32` sin/cos and exp.
 //! - [`controller`]: the [`controller::Controller`] trait and the run-time [`controller::Law`].
 //! - [`app`]: handshake, configuration, lockstep and failsafe over any byte transport.
 //! - `mps2` (bare-metal targets only): UART and SysTick of QEMU's mps2-an386, for the binaries.
@@ -35,13 +38,17 @@ pub mod app;
 pub mod bouc_wen;
 pub mod cascade;
 pub mod controller;
+pub mod fastmath;
 pub mod fixed;
 pub mod fuzzy_pid;
 pub mod loop_io;
+pub mod lugre;
 #[cfg(target_os = "none")]
 pub mod mps2;
 pub mod pi;
 pub mod pid;
 pub mod piezo_stage;
 pub mod play_operator;
+pub mod rbf;
 pub mod sliding_mode;
+pub mod task_space;

@@ -102,7 +102,8 @@ pub(crate) fn to_counts(v: f32) -> i32 {
 }
 
 /// `x` within `[lo, hi]` and whether it was moved; NaN gives `lo`. Comparisons rather than
-/// `f32::max`/`min`, which are library calls on the Cortex-M4.
+/// `f32::max`/`min`, which are library calls on the Cortex-M4, or `f32::clamp`, whose check of
+/// its bounds links the float formatting code (tens of KiB of flash).
 #[inline]
 pub fn clamp_nan_low(x: f32, lo: f32, hi: f32) -> (f32, bool) {
     if x >= lo {

@@ -10,9 +10,9 @@ use plantlab_hil::qemu;
 use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_hil::transport::{LinkError, Transport};
 use plantlab_shared::params::{
-    CascadeOutput, CascadeParams, FuzzyPidParams, LoopIo, PidParams, PiezoStageParams,
-    PrandtlIshlinskiiModel, PrandtlIshlinskiiParams, SecondOrderModel, SlidingModeParams,
-    ThrustMap,
+    CascadeOutput, CascadeParams, FrictionCompensation, FuzzyPidParams, LoopIo, LuGreParams,
+    PidParams, PiezoStageParams, PrandtlIshlinskiiModel, PrandtlIshlinskiiParams, RbfParams,
+    SecondOrderModel, SlidingModeParams, TaskSpaceLaw, TaskSpaceParams, ThrustMap, TwoLinkArm,
 };
 use plantlab_shared::{Actuate, Channels, Configure, ControllerConfig, Frame, Sensor};
 use std::f64::consts::PI;
@@ -50,6 +50,51 @@ pub fn tracking_script(steps: usize, dt_s: f64, channels: usize, amplitude: f64)
             }
         })
         .collect()
+}
+
+/// Sensor frames of `steps` periods of 1 ms for the two-link arm ([`TwoLinkArm::LAB`]): the
+/// reference a 0.05 m circle in 4 s (1 µm counts), the joint angles (1e-5 rad counts) those of the
+/// circle 5 steps earlier, by elbow-up inverse kinematics.
+pub fn arm_script(steps: usize) -> Vec<Sensor> {
+    let [l1, l2] = TwoLinkArm::LAB.length_m.map(f64::from);
+    let target = |k: f64| {
+        let a = 2.0 * PI * k.max(0.0) * 1e-3 / 4.0;
+        [0.2 + 0.05 * a.cos(), 0.15 + 0.05 * a.sin()]
+    };
+    let inverse = |[x, y]: [f64; 2]| {
+        let c2 = (x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
+        let q2 = c2.clamp(-1.0, 1.0).acos();
+        [y.atan2(x) - (l2 * q2.sin()).atan2(l1 + l2 * q2.cos()), q2]
+    };
+    (0..steps)
+        .map(|k| {
+            let q = inverse(target(k as f64 - 5.0)).map(|v| (v / 1e-5).round() as i32);
+            let r = target(k as f64).map(|v| (v / 1e-6).round() as i32);
+            Sensor {
+                seq: k as u32 + 1,
+                t_us: k as u32 * 1000,
+                y: Channels::from_slice(&q).unwrap_or_default(),
+                r: Channels::from_slice(&r).unwrap_or_default(),
+            }
+        })
+        .collect()
+}
+
+/// The arm's task-space law with `law` and `friction` (1 kHz, ±1 N·m in 1e-5 N·m counts).
+fn arm(law: TaskSpaceLaw, friction: FrictionCompensation) -> TaskSpaceParams {
+    TaskSpaceParams {
+        dt_s: 1e-3,
+        joint_lsb_rad: 1e-5,
+        task_lsb_m: 1e-6,
+        torque_lsb_nm: 1e-5,
+        torque_limit_nm: 1.0,
+        kp_n_per_m: [400.0, 400.0],
+        kd_n_s_per_m: [8.0, 8.0],
+        derivative_filter_s: 2e-3,
+        arm: TwoLinkArm::LAB,
+        law,
+        friction,
+    }
 }
 
 /// A loop in SI units: 1 kHz, 1 µm counts, a 1 mV DAC, −5…10 V.
@@ -171,6 +216,36 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
             what: "Prandtl–Ishlinskii inverse (10 operators) + PI, one axis",
             controller: ControllerConfig::PrandtlIshlinskii(play),
             sensors: tracking_script(steps, 1e-4, 1, 3_000.0),
+        },
+        LawScript {
+            name: "mtj_lugre",
+            what: "modified transpose Jacobian + LuGre compensator, 2 joints",
+            controller: ControllerConfig::TaskSpace(arm(
+                TaskSpaceLaw::ModifiedTransposeJacobian {
+                    e_max_m: [2e-3, 2e-3],
+                    e_dot_max_m_s: [2e-2, 2e-2],
+                    k_max: 0.9,
+                },
+                FrictionCompensation::LuGre(LuGreParams::SEED2_CFA),
+            )),
+            sensors: arm_script(steps),
+        },
+        LawScript {
+            name: "rbf",
+            what: "transpose Jacobian + adaptive RBF compensator (25 centres), 2 joints",
+            controller: ControllerConfig::TaskSpace(arm(
+                TaskSpaceLaw::TransposeJacobian,
+                FrictionCompensation::Rbf(RbfParams {
+                    centres: 25,
+                    omega_max_rad_s: 3.0,
+                    width_rad_s: 0.25,
+                    gain: 2.0,
+                    leakage: 0.0,
+                    weight_limit_nm: 0.2,
+                    lambda_per_s: 20.0,
+                }),
+            )),
+            sensors: arm_script(steps),
         },
         LawScript {
             name: "cascade",

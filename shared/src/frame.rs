@@ -17,7 +17,7 @@
 
 use crate::params::{
     CascadeParams, FuzzyPidParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams,
-    SlidingModeParams,
+    SlidingModeParams, TaskSpaceParams,
 };
 use serde::{Deserialize, Serialize};
 
@@ -51,7 +51,14 @@ PrandtlIshlinskii{io:LoopIo,kp_v_per_m:f32,ki_v_per_m_s:f32,\
 model:{thresholds_v:vec12<f32>,weights_m_per_v:vec12<f32>}},\
 Cascade{io:LoopIo,inner_kp:f32,inner_kd_s:f32,outer_kp:f32,outer_ki_per_s:f32,\
 inner_reference_limit:f32,derivative_filter_s:f32,output:enum{Torque,DifferentialThrust{\
-arm_m:f32,hover_thrust_g:f32,slope_g_per_us:f32,offset_g:f32,pwm_min_us:f32,pwm_max_us:f32}}}}};\
+arm_m:f32,hover_thrust_g:f32,slope_g_per_us:f32,offset_g:f32,pwm_min_us:f32,pwm_max_us:f32}}},\
+TaskSpace{dt_s:f32,joint_lsb_rad:f32,task_lsb_m:f32,torque_lsb_nm:f32,torque_limit_nm:f32,\
+kp_n_per_m:[f32;2],kd_n_s_per_m:[f32;2],derivative_filter_s:f32,arm:{length_m:[f32;2],\
+mass_kg:[f32;2],com_m:[f32;2],inertia_kg_m2:[f32;2],gravity_m_s2:f32},law:enum{TransposeJacobian,\
+ModifiedTransposeJacobian{e_max_m:[f32;2],e_dot_max_m_s:[f32;2],k_max:f32},ComputedTorque},\
+friction:enum{None,LuGre{fc_nm:f32,fs_nm:f32,stribeck_rad_s:f32,sigma0_nm_per_rad:f32,\
+sigma1_nm_s_per_rad:f32,sigma2_nm_s_per_rad:f32},Rbf{centres:u8,omega_max_rad_s:f32,\
+width_rad_s:f32,gain:f32,leakage:f32,weight_limit_nm:f32,lambda_per_s:f32}}}}};\
 Sensor{seq:u32,t_us:u32,y:vec4<i32>,r:vec4<i32>};\
 Actuate{seq:u32,u:vec4<i32>,cost:u32,flags:u8};\
 Status{configured:bool,failsafe:bool,counters:{frames_ok:u32,bad_cobs:u32,bad_crc:u32,\
@@ -173,6 +180,8 @@ pub enum ControllerConfig {
     PrandtlIshlinskii(PrandtlIshlinskiiParams),
     /// Inner–outer cascade (seed 3), see [`CascadeParams`].
     Cascade(CascadeParams),
+    /// Task-space control of a two-link arm (seed 2), see [`TaskSpaceParams`].
+    TaskSpace(TaskSpaceParams),
 }
 
 /// Select and parameterise the firmware's control law.

@@ -1,5 +1,6 @@
 //! Parameters of the control laws beyond the seed-1 stage: PID, fuzzy self-tuning PID, sliding
-//! mode, the Prandtl–Ishlinskii inverse feedforward and the inner–outer cascade. SI units throughout; a field's unit is in its name or doc comment.
+//! mode, the Prandtl–Ishlinskii inverse feedforward, the inner–outer cascade and the two-link
+//! arm's task-space laws with their friction compensators. SI units throughout; a field's unit is in its name or doc comment.
 //!
 //! The single-loop laws read channel 0 of a Sensor frame (`y`, `r`) and drive channel 0 of the
 //! Actuate frame; their measured quantity may be anything (metres, degrees, radians), called
@@ -419,6 +420,277 @@ impl CascadeParams {
             )?;
         }
         Ok(())
+    }
+}
+
+/// Most Gaussian centres of an RBF friction compensator, per joint.
+pub const MAX_RBF_CENTRES: usize = 25;
+
+/// A planar two-link arm: link lengths, masses, centres of mass and inertias (seed 2; the seed's
+/// own values are not legible, [`TwoLinkArm::LAB`] is a small lab arm).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TwoLinkArm {
+    /// Link lengths l1, l2, in m.
+    pub length_m: [f32; 2],
+    /// Link masses, in kg.
+    pub mass_kg: [f32; 2],
+    /// Distance of each link's centre of mass from its joint, in m.
+    pub com_m: [f32; 2],
+    /// Inertia of each link about its centre of mass, in kg·m².
+    pub inertia_kg_m2: [f32; 2],
+    /// Gravity along −y of the arm's plane, in m/s² (0: a horizontal arm).
+    pub gravity_m_s2: f32,
+}
+
+impl TwoLinkArm {
+    /// A small lab arm: 0.2 m aluminium links of 0.3 / 0.2 kg, horizontal.
+    pub const LAB: Self = Self {
+        length_m: [0.2, 0.2],
+        mass_kg: [0.3, 0.2],
+        com_m: [0.1, 0.1],
+        inertia_kg_m2: [1.0e-3, 6.7e-4],
+        gravity_m_s2: 0.0,
+    };
+}
+
+/// LuGre joint friction (seed 2): `g(ω) = Fc + (Fs − Fc)·exp(−(ω/ωs)²)`,
+/// `ż = ω − σ0·|ω|·z/g(ω)`, `τ_f = σ0·z + σ1·ż + σ2·ω`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LuGreParams {
+    /// Coulomb level Fc, in N·m.
+    pub fc_nm: f32,
+    /// Static (stiction) level Fs, in N·m.
+    pub fs_nm: f32,
+    /// Stribeck velocity ωs, in rad/s.
+    pub stribeck_rad_s: f32,
+    /// Bristle stiffness σ0, in N·m/rad.
+    pub sigma0_nm_per_rad: f32,
+    /// Bristle damping σ1, in N·m·s/rad.
+    pub sigma1_nm_s_per_rad: f32,
+    /// Viscous coefficient σ2, in N·m·s/rad.
+    pub sigma2_nm_s_per_rad: f32,
+}
+
+impl LuGreParams {
+    /// The seed-2 set identified by the Cuttlefish algorithm: Fc 0.073, Fs 0.08, ωs 0.005,
+    /// σ2 0.22, σ0 3.13, σ1 0.651.
+    pub const SEED2_CFA: Self = Self {
+        fc_nm: 0.073,
+        fs_nm: 0.08,
+        stribeck_rad_s: 0.005,
+        sigma0_nm_per_rad: 3.13,
+        sigma1_nm_s_per_rad: 0.651,
+        sigma2_nm_s_per_rad: 0.22,
+    };
+
+    fn validate(&self) -> Result<(), InvalidParam> {
+        check(self.fc_nm > 0.0, "friction.fc_nm", self.fc_nm)?;
+        check(self.fs_nm >= self.fc_nm, "friction.fs_nm", self.fs_nm)?;
+        check(
+            self.stribeck_rad_s > 0.0,
+            "friction.stribeck_rad_s",
+            self.stribeck_rad_s,
+        )?;
+        check(
+            self.sigma0_nm_per_rad > 0.0,
+            "friction.sigma0_nm_per_rad",
+            self.sigma0_nm_per_rad,
+        )?;
+        check(
+            self.sigma1_nm_s_per_rad >= 0.0,
+            "friction.sigma1_nm_s_per_rad",
+            self.sigma1_nm_s_per_rad,
+        )?;
+        check(
+            self.sigma2_nm_s_per_rad >= 0.0,
+            "friction.sigma2_nm_s_per_rad",
+            self.sigma2_nm_s_per_rad,
+        )
+    }
+}
+
+/// Adaptive RBF-network friction compensator (seed 2), per joint: `f = Wᵀφ(ω)`, Gaussian
+/// `φ_j = exp(−(ω − μ_j)²/σ²)` with the centres μ_j spread evenly over `±omega_max`, weights
+/// adapted online `Ẇ = Γ·(φ·s − κ·W)` with the joint's tracking signal `s = Jᵀ(ė + λ·e)` and kept
+/// within `±weight_limit`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RbfParams {
+    /// Centres per joint (2 … 25).
+    pub centres: u8,
+    /// Outermost centre, in rad/s.
+    pub omega_max_rad_s: f32,
+    /// Width σ of every Gaussian, in rad/s.
+    pub width_rad_s: f32,
+    /// Adaptation gain Γ, N·m per (N·s) of tracking signal, per s.
+    pub gain: f32,
+    /// Leakage κ (σ-modification), in N (0: none).
+    pub leakage: f32,
+    /// Bound of every weight, in N·m.
+    pub weight_limit_nm: f32,
+    /// λ of the tracking signal, in 1/s.
+    pub lambda_per_s: f32,
+}
+
+impl RbfParams {
+    fn validate(&self) -> Result<(), InvalidParam> {
+        let n = self.centres as usize;
+        check(
+            (2..=MAX_RBF_CENTRES).contains(&n),
+            "friction.centres",
+            n as f32,
+        )?;
+        check(
+            self.omega_max_rad_s > 0.0,
+            "friction.omega_max_rad_s",
+            self.omega_max_rad_s,
+        )?;
+        check(
+            self.width_rad_s > 0.0,
+            "friction.width_rad_s",
+            self.width_rad_s,
+        )?;
+        check(self.gain >= 0.0, "friction.gain", self.gain)?;
+        check(self.leakage >= 0.0, "friction.leakage", self.leakage)?;
+        check(
+            self.weight_limit_nm > 0.0,
+            "friction.weight_limit_nm",
+            self.weight_limit_nm,
+        )?;
+        check(
+            self.lambda_per_s >= 0.0,
+            "friction.lambda_per_s",
+            self.lambda_per_s,
+        )
+    }
+}
+
+/// The task-space law.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum TaskSpaceLaw {
+    /// Transpose Jacobian: `τ = Jᵀ(Kp·e + Kd·ė)`.
+    TransposeJacobian,
+    /// Modified transpose Jacobian: `τ = Jᵀ(Kp·e + Kd·ė) + k∘τ(t − Δt)`, with
+    /// `k_i = k_max·exp(−(|e_i|/e_max,i + |ė_i|/ė_max,i))` and `τ(t − Δt)` the previous step's
+    /// task-space torque.
+    ModifiedTransposeJacobian {
+        /// Error scale e_max per task coordinate, in m.
+        e_max_m: [f32; 2],
+        /// Error-rate scale ė_max per task coordinate, in m/s.
+        e_dot_max_m_s: [f32; 2],
+        /// Largest weight of the delayed torque (≤ 1; 1 is the seed's form).
+        k_max: f32,
+    },
+    /// Computed torque: `τ = H(θ)·J⁻¹(ẍd + Kd·ė + Kp·e − J̇θ̇) + C(θ, θ̇)·θ̇ + G(θ)`.
+    ComputedTorque,
+}
+
+/// Joint friction compensation added to the task-space torque.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FrictionCompensation {
+    /// None.
+    None,
+    /// LuGre model-based, the same model on both joints.
+    LuGre(LuGreParams),
+    /// Adaptive RBF network.
+    Rbf(RbfParams),
+}
+
+/// Task-space control of a two-link arm (seed 2). Sensor channels 0 and 1: joint angles θ1, θ2
+/// (`y`) and the desired end-effector position xd, yd (`r`); Actuate channels 0 and 1: the joint
+/// torques. Errors `e = xd − x(θ)` in task space; rates by filtered backward differences.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSpaceParams {
+    /// Control period, in s.
+    pub dt_s: f32,
+    /// One joint-angle count, in rad.
+    pub joint_lsb_rad: f32,
+    /// One task-space reference count, in m.
+    pub task_lsb_m: f32,
+    /// One torque count, in N·m.
+    pub torque_lsb_nm: f32,
+    /// Torque limit of each joint (symmetric), in N·m; the failsafe torque is 0.
+    pub torque_limit_nm: f32,
+    /// Task-space stiffness Kp per coordinate, in N/m.
+    pub kp_n_per_m: [f32; 2],
+    /// Task-space damping Kd per coordinate, in N·s/m.
+    pub kd_n_s_per_m: [f32; 2],
+    /// Time constant of the rate filters, in s (0: none).
+    pub derivative_filter_s: f32,
+    /// The arm (computed torque's model; kinematics of all laws).
+    pub arm: TwoLinkArm,
+    /// Which law.
+    pub law: TaskSpaceLaw,
+    /// Which friction compensator.
+    pub friction: FrictionCompensation,
+}
+
+impl TaskSpaceParams {
+    /// Check every field; the first offending one is reported.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        check(self.dt_s > 0.0 && self.dt_s <= 1.0, "dt_s", self.dt_s)?;
+        check(
+            self.joint_lsb_rad > 0.0,
+            "joint_lsb_rad",
+            self.joint_lsb_rad,
+        )?;
+        check(self.task_lsb_m > 0.0, "task_lsb_m", self.task_lsb_m)?;
+        check(
+            self.torque_lsb_nm > 0.0,
+            "torque_lsb_nm",
+            self.torque_lsb_nm,
+        )?;
+        check(
+            self.torque_limit_nm > 0.0 && self.torque_limit_nm / self.torque_lsb_nm < 2.0e9,
+            "torque_limit_nm",
+            self.torque_limit_nm,
+        )?;
+        for (&kp, &kd) in self.kp_n_per_m.iter().zip(&self.kd_n_s_per_m) {
+            check(kp >= 0.0, "kp_n_per_m", kp)?;
+            check(kd >= 0.0, "kd_n_s_per_m", kd)?;
+        }
+        check(
+            self.derivative_filter_s >= 0.0,
+            "derivative_filter_s",
+            self.derivative_filter_s,
+        )?;
+        let a = &self.arm;
+        for i in 0..2 {
+            let at = |v: &[f32; 2]| v.get(i).copied().unwrap_or(f32::NAN);
+            check(at(&a.length_m) > 0.0, "arm.length_m", at(&a.length_m))?;
+            check(at(&a.mass_kg) >= 0.0, "arm.mass_kg", at(&a.mass_kg))?;
+            check(at(&a.com_m) >= 0.0, "arm.com_m", at(&a.com_m))?;
+            check(
+                at(&a.inertia_kg_m2) >= 0.0,
+                "arm.inertia_kg_m2",
+                at(&a.inertia_kg_m2),
+            )?;
+        }
+        check(
+            a.gravity_m_s2.is_finite(),
+            "arm.gravity_m_s2",
+            a.gravity_m_s2,
+        )?;
+        if let TaskSpaceLaw::ModifiedTransposeJacobian {
+            e_max_m,
+            e_dot_max_m_s,
+            k_max,
+        } = &self.law
+        {
+            for (&e, &ed) in e_max_m.iter().zip(e_dot_max_m_s) {
+                check(e > 0.0, "law.e_max_m", e)?;
+                check(ed > 0.0, "law.e_dot_max_m_s", ed)?;
+            }
+            check(*k_max >= 0.0 && *k_max <= 1.0, "law.k_max", *k_max)?;
+        }
+        match &self.friction {
+            FrictionCompensation::None => Ok(()),
+            FrictionCompensation::LuGre(p) => p.validate(),
+            FrictionCompensation::Rbf(p) => p.validate(),
+        }
     }
 }
 
