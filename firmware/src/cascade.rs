@@ -151,10 +151,7 @@ impl Cascade {
     /// Safe outputs and the bad-input flag.
     fn refuse(&self, u: &mut Channels) -> StepFlags {
         self.safe_output(u);
-        StepFlags {
-            saturated: false,
-            bad_input: true,
-        }
+        StepFlags::BAD_INPUT
     }
 }
 

@@ -19,6 +19,14 @@ pub struct StepFlags {
     pub bad_input: bool,
 }
 
+impl StepFlags {
+    /// Unusable inputs (or a non-finite step): safe outputs.
+    pub const BAD_INPUT: Self = Self {
+        saturated: false,
+        bad_input: true,
+    };
+}
+
 /// A control law: immutable configuration built from SI parameters and the sample period,
 /// apart from a resettable state. `step` never allocates and never panics; its outputs are
 /// always within the configured limits.

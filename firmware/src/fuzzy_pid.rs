@@ -196,14 +196,12 @@ impl Controller for FuzzyPid {
             kd_s: kp * td,
         };
         let out = self.pid.step(&self.gains, &self.filter, &self.io, e, y);
-        if !out.u.is_finite() {
-            self.reset();
-            return self.io.refuse(u);
-        }
-        self.io.write(out.u, u);
-        StepFlags {
-            saturated: out.saturated,
-            bad_input: false,
+        match self.io.emit(out.u, out.saturated, u) {
+            Some(flags) => flags,
+            None => {
+                self.reset();
+                StepFlags::BAD_INPUT
+            }
         }
     }
 

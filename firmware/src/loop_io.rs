@@ -80,13 +80,26 @@ impl LoopScale {
         let _ = out.push(self.dac_safe);
     }
 
+    /// Finish a step whose drive is `u` (within the limits unless non-finite): write it and
+    /// return its flags, or, when it is not finite, write the safe drive and flag the step
+    /// (`None`: the caller restarts its state).
+    #[inline]
+    pub fn emit(&self, u: f32, saturated: bool, out: &mut Channels) -> Option<StepFlags> {
+        if !u.is_finite() {
+            self.safe_output(out);
+            return None;
+        }
+        self.write(u, out);
+        Some(StepFlags {
+            saturated,
+            bad_input: false,
+        })
+    }
+
     /// Write the safe drive and flag the step's inputs as unusable.
     pub fn refuse(&self, out: &mut Channels) -> StepFlags {
         self.safe_output(out);
-        StepFlags {
-            saturated: false,
-            bad_input: true,
-        }
+        StepFlags::BAD_INPUT
     }
 }
 

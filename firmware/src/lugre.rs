@@ -74,12 +74,13 @@ mod tests {
     #[test]
     fn settles_on_the_stribeck_curve() {
         let p = LuGreParams::SEED2_CFA;
-        let cfg = LuGreConfig::new(&p, 1e-3);
+        // 10 ms steps (the implicit update is exact in steady state) for 200 s: the slowest
+        // bristle time constant g/(σ0·|ω|) here is 12.6 s.
+        let cfg = LuGreConfig::new(&p, 1e-2);
         for omega in [-2.0f64, -0.01, -0.004, 0.002, 0.005, 0.05, 1.0, 3.0] {
             let mut lugre = LuGre::default();
             let mut tau = 0.0;
-            // 60 s: the slowest bristle time constant g/(σ0·|ω|) here is 12 s.
-            for _ in 0..60_000 {
+            for _ in 0..20_000 {
                 tau = lugre.torque(&cfg, omega as f32) as f64;
             }
             let (fc, fs, ws) = (p.fc_nm as f64, p.fs_nm as f64, p.stribeck_rad_s as f64);

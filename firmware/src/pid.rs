@@ -169,14 +169,12 @@ impl Controller for Pid {
         };
         let e = self.io.to_si(r.saturating_sub(y));
         let out = self.state.step(&self.gains, &self.filter, &self.io, e, y);
-        if !out.u.is_finite() {
-            self.reset();
-            return self.io.refuse(u);
-        }
-        self.io.write(out.u, u);
-        StepFlags {
-            saturated: out.saturated,
-            bad_input: false,
+        match self.io.emit(out.u, out.saturated, u) {
+            Some(flags) => flags,
+            None => {
+                self.reset();
+                StepFlags::BAD_INPUT
+            }
         }
     }
 

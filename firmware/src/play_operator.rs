@@ -211,10 +211,7 @@ impl Controller for PrandtlIshlinskii {
     fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
         let (Some(&y), Some(&r)) = (y.first(), r.first()) else {
             self.safe_output(u);
-            return StepFlags {
-                saturated: false,
-                bad_input: true,
-            };
+            return StepFlags::BAD_INPUT;
         };
         let u_ff = self.inverse.output(&mut self.operators, r);
         let out = self.integral.step(&self.pi, r.saturating_sub(y), u_ff);

@@ -271,19 +271,13 @@ impl Controller for TaskSpace {
     fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
         let (Some(&[y0, y1]), Some(&[r0, r1])) = (y.get(..2), r.get(..2)) else {
             self.safe_output(u);
-            return StepFlags {
-                saturated: false,
-                bad_input: true,
-            };
+            return StepFlags::BAD_INPUT;
         };
         let tau = self.torques([y0, y1], [r0, r1]);
         if !tau.iter().all(|t| t.is_finite()) {
             self.reset();
             self.safe_output(u);
-            return StepFlags {
-                saturated: false,
-                bad_input: true,
-            };
+            return StepFlags::BAD_INPUT;
         }
         u.clear();
         let mut saturated = false;
@@ -320,19 +314,7 @@ mod tests {
     const TORQUE_LSB: f64 = 1e-5;
 
     fn params(law: TaskSpaceLaw, friction: FrictionCompensation) -> TaskSpaceParams {
-        TaskSpaceParams {
-            dt_s: 1e-3,
-            joint_lsb_rad: JOINT_LSB as f32,
-            task_lsb_m: TASK_LSB as f32,
-            torque_lsb_nm: TORQUE_LSB as f32,
-            torque_limit_nm: 1.0,
-            kp_n_per_m: [400.0, 400.0],
-            kd_n_s_per_m: [8.0, 8.0],
-            derivative_filter_s: 2e-3,
-            arm: TwoLinkArm::LAB,
-            law,
-            friction,
-        }
+        TaskSpaceParams::lab_arm(law, friction)
     }
 
     fn mtj() -> TaskSpaceLaw {

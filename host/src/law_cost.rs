@@ -80,23 +80,6 @@ pub fn arm_script(steps: usize) -> Vec<Sensor> {
         .collect()
 }
 
-/// The arm's task-space law with `law` and `friction` (1 kHz, ±1 N·m in 1e-5 N·m counts).
-fn arm(law: TaskSpaceLaw, friction: FrictionCompensation) -> TaskSpaceParams {
-    TaskSpaceParams {
-        dt_s: 1e-3,
-        joint_lsb_rad: 1e-5,
-        task_lsb_m: 1e-6,
-        torque_lsb_nm: 1e-5,
-        torque_limit_nm: 1.0,
-        kp_n_per_m: [400.0, 400.0],
-        kd_n_s_per_m: [8.0, 8.0],
-        derivative_filter_s: 2e-3,
-        arm: TwoLinkArm::LAB,
-        law,
-        friction,
-    }
-}
-
 /// A loop in SI units: 1 kHz, 1 µm counts, a 1 mV DAC, −5…10 V.
 fn loop_io() -> LoopIo {
     LoopIo {
@@ -220,7 +203,7 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
         LawScript {
             name: "mtj_lugre",
             what: "modified transpose Jacobian + LuGre compensator, 2 joints",
-            controller: ControllerConfig::TaskSpace(arm(
+            controller: ControllerConfig::TaskSpace(TaskSpaceParams::lab_arm(
                 TaskSpaceLaw::ModifiedTransposeJacobian {
                     e_max_m: [2e-3, 2e-3],
                     e_dot_max_m_s: [2e-2, 2e-2],
@@ -233,7 +216,7 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
         LawScript {
             name: "rbf",
             what: "transpose Jacobian + adaptive RBF compensator (25 centres), 2 joints",
-            controller: ControllerConfig::TaskSpace(arm(
+            controller: ControllerConfig::TaskSpace(TaskSpaceParams::lab_arm(
                 TaskSpaceLaw::TransposeJacobian,
                 FrictionCompensation::Rbf(RbfParams {
                     centres: 25,

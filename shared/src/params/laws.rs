@@ -23,6 +23,11 @@ fn check(ok: bool, field: &'static str, value: f32) -> Result<(), InvalidParam> 
     }
 }
 
+/// Check that `value` is finite and not negative.
+fn non_negative(field: &'static str, value: f32) -> Result<(), InvalidParam> {
+    check(value >= 0.0, field, value)
+}
+
 /// Sample period, scales and drive limits of a single-input single-output loop.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -85,14 +90,10 @@ impl PidParams {
     /// Check every field; the first offending one is reported.
     pub fn validate(&self) -> Result<(), InvalidParam> {
         self.io.validate()?;
-        check(self.kp >= 0.0, "kp", self.kp)?;
-        check(self.ki_per_s >= 0.0, "ki_per_s", self.ki_per_s)?;
-        check(self.kd_s >= 0.0, "kd_s", self.kd_s)?;
-        check(
-            self.derivative_filter_s >= 0.0,
-            "derivative_filter_s",
-            self.derivative_filter_s,
-        )
+        non_negative("kp", self.kp)?;
+        non_negative("ki_per_s", self.ki_per_s)?;
+        non_negative("kd_s", self.kd_s)?;
+        non_negative("derivative_filter_s", self.derivative_filter_s)
     }
 }
 
@@ -161,13 +162,9 @@ impl FuzzyPidParams {
             self.td0_s,
         )?;
         check(self.dtd_s.is_finite(), "dtd_s", self.dtd_s)?;
-        check(self.e_scale >= 0.0, "e_scale", self.e_scale)?;
-        check(self.ec_scale >= 0.0, "ec_scale", self.ec_scale)?;
-        check(
-            self.derivative_filter_s >= 0.0,
-            "derivative_filter_s",
-            self.derivative_filter_s,
-        )
+        non_negative("e_scale", self.e_scale)?;
+        non_negative("ec_scale", self.ec_scale)?;
+        non_negative("derivative_filter_s", self.derivative_filter_s)
     }
 }
 
@@ -214,13 +211,9 @@ impl SlidingModeParams {
     /// Check every field; the first offending one is reported.
     pub fn validate(&self) -> Result<(), InvalidParam> {
         self.io.validate()?;
-        check(self.lambda_per_s >= 0.0, "lambda_per_s", self.lambda_per_s)?;
-        check(
-            self.lambda_i_per_s2 >= 0.0,
-            "lambda_i_per_s2",
-            self.lambda_i_per_s2,
-        )?;
-        check(self.k >= 0.0, "k", self.k)?;
+        non_negative("lambda_per_s", self.lambda_per_s)?;
+        non_negative("lambda_i_per_s2", self.lambda_i_per_s2)?;
+        non_negative("k", self.k)?;
         check(
             self.boundary_layer > 0.0,
             "boundary_layer",
@@ -231,11 +224,7 @@ impl SlidingModeParams {
         check(m.a1_per_s.is_finite(), "model.a1_per_s", m.a1_per_s)?;
         check(m.b != 0.0, "model.b", m.b)?;
         check(m.c.is_finite(), "model.c", m.c)?;
-        check(
-            self.derivative_filter_s >= 0.0,
-            "derivative_filter_s",
-            self.derivative_filter_s,
-        )
+        non_negative("derivative_filter_s", self.derivative_filter_s)
     }
 }
 
@@ -301,8 +290,8 @@ impl PrandtlIshlinskiiParams {
         self.io.validate()?;
         check(self.io.u_min.abs() < 30_000.0, "io.u_min", self.io.u_min)?;
         check(self.io.u_max.abs() < 30_000.0, "io.u_max", self.io.u_max)?;
-        check(self.kp_v_per_m >= 0.0, "kp_v_per_m", self.kp_v_per_m)?;
-        check(self.ki_v_per_m_s >= 0.0, "ki_v_per_m_s", self.ki_v_per_m_s)?;
+        non_negative("kp_v_per_m", self.kp_v_per_m)?;
+        non_negative("ki_v_per_m_s", self.ki_v_per_m_s)?;
         self.model.validate()
     }
 }
@@ -380,31 +369,19 @@ impl CascadeParams {
     /// Check every field; the first offending one is reported.
     pub fn validate(&self) -> Result<(), InvalidParam> {
         self.io.validate()?;
-        check(self.inner_kp >= 0.0, "inner_kp", self.inner_kp)?;
-        check(self.inner_kd_s >= 0.0, "inner_kd_s", self.inner_kd_s)?;
-        check(self.outer_kp >= 0.0, "outer_kp", self.outer_kp)?;
-        check(
-            self.outer_ki_per_s >= 0.0,
-            "outer_ki_per_s",
-            self.outer_ki_per_s,
-        )?;
+        non_negative("inner_kp", self.inner_kp)?;
+        non_negative("inner_kd_s", self.inner_kd_s)?;
+        non_negative("outer_kp", self.outer_kp)?;
+        non_negative("outer_ki_per_s", self.outer_ki_per_s)?;
         check(
             self.inner_reference_limit > 0.0,
             "inner_reference_limit",
             self.inner_reference_limit,
         )?;
-        check(
-            self.derivative_filter_s >= 0.0,
-            "derivative_filter_s",
-            self.derivative_filter_s,
-        )?;
+        non_negative("derivative_filter_s", self.derivative_filter_s)?;
         if let CascadeOutput::DifferentialThrust(m) = &self.output {
             check(m.arm_m > 0.0, "output.arm_m", m.arm_m)?;
-            check(
-                m.hover_thrust_g >= 0.0,
-                "output.hover_thrust_g",
-                m.hover_thrust_g,
-            )?;
+            non_negative("output.hover_thrust_g", m.hover_thrust_g)?;
             check(
                 m.slope_g_per_us > 0.0,
                 "output.slope_g_per_us",
@@ -498,16 +475,8 @@ impl LuGreParams {
             "friction.sigma0_nm_per_rad",
             self.sigma0_nm_per_rad,
         )?;
-        check(
-            self.sigma1_nm_s_per_rad >= 0.0,
-            "friction.sigma1_nm_s_per_rad",
-            self.sigma1_nm_s_per_rad,
-        )?;
-        check(
-            self.sigma2_nm_s_per_rad >= 0.0,
-            "friction.sigma2_nm_s_per_rad",
-            self.sigma2_nm_s_per_rad,
-        )
+        non_negative("friction.sigma1_nm_s_per_rad", self.sigma1_nm_s_per_rad)?;
+        non_negative("friction.sigma2_nm_s_per_rad", self.sigma2_nm_s_per_rad)
     }
 }
 
@@ -552,18 +521,14 @@ impl RbfParams {
             "friction.width_rad_s",
             self.width_rad_s,
         )?;
-        check(self.gain >= 0.0, "friction.gain", self.gain)?;
-        check(self.leakage >= 0.0, "friction.leakage", self.leakage)?;
+        non_negative("friction.gain", self.gain)?;
+        non_negative("friction.leakage", self.leakage)?;
         check(
             self.weight_limit_nm > 0.0,
             "friction.weight_limit_nm",
             self.weight_limit_nm,
         )?;
-        check(
-            self.lambda_per_s >= 0.0,
-            "friction.lambda_per_s",
-            self.lambda_per_s,
-        )
+        non_negative("friction.lambda_per_s", self.lambda_per_s)
     }
 }
 
@@ -629,6 +594,24 @@ pub struct TaskSpaceParams {
 }
 
 impl TaskSpaceParams {
+    /// `law` and `friction` on [`TwoLinkArm::LAB`] at 1 kHz: 1e-5 rad joint counts, 1 µm
+    /// reference counts, ±1 N·m in 1e-5 N·m counts, Kp 400 N/m, Kd 8 N·s/m, 2 ms rate filters.
+    pub fn lab_arm(law: TaskSpaceLaw, friction: FrictionCompensation) -> Self {
+        Self {
+            dt_s: 1e-3,
+            joint_lsb_rad: 1e-5,
+            task_lsb_m: 1e-6,
+            torque_lsb_nm: 1e-5,
+            torque_limit_nm: 1.0,
+            kp_n_per_m: [400.0, 400.0],
+            kd_n_s_per_m: [8.0, 8.0],
+            derivative_filter_s: 2e-3,
+            arm: TwoLinkArm::LAB,
+            law,
+            friction,
+        }
+    }
+
     /// Check every field; the first offending one is reported.
     pub fn validate(&self) -> Result<(), InvalidParam> {
         check(self.dt_s > 0.0 && self.dt_s <= 1.0, "dt_s", self.dt_s)?;
@@ -649,14 +632,10 @@ impl TaskSpaceParams {
             self.torque_limit_nm,
         )?;
         for (&kp, &kd) in self.kp_n_per_m.iter().zip(&self.kd_n_s_per_m) {
-            check(kp >= 0.0, "kp_n_per_m", kp)?;
-            check(kd >= 0.0, "kd_n_s_per_m", kd)?;
+            non_negative("kp_n_per_m", kp)?;
+            non_negative("kd_n_s_per_m", kd)?;
         }
-        check(
-            self.derivative_filter_s >= 0.0,
-            "derivative_filter_s",
-            self.derivative_filter_s,
-        )?;
+        non_negative("derivative_filter_s", self.derivative_filter_s)?;
         let a = &self.arm;
         for i in 0..2 {
             let at = |v: &[f32; 2]| v.get(i).copied().unwrap_or(f32::NAN);
