@@ -2,6 +2,7 @@
 
 use crate::cascade::Cascade;
 use crate::fuzzy_pid::FuzzyPid;
+use crate::mlp::Mlp;
 use crate::pid::Pid;
 use crate::piezo_stage::PiezoStage;
 use crate::play_operator::PrandtlIshlinskii;
@@ -112,6 +113,8 @@ laws! {
     Cascade(Cascade),
     /// Task-space control of a two-link arm, see [`TaskSpace`].
     TaskSpace(TaskSpace),
+    /// MLP inverse-model feedforward, see [`Mlp`].
+    Mlp(Mlp),
 }
 
 /// [`plantlab_shared::Hello::capabilities`] bits of the laws this build runs: bit `i` for the
@@ -124,6 +127,6 @@ mod tests {
 
     #[test]
     fn every_law_is_a_capability() {
-        assert_eq!(CAPABILITIES, 0b1111_1111);
+        assert_eq!(CAPABILITIES, 0b1_1111_1111);
     }
 }

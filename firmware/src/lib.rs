@@ -18,6 +18,7 @@
 //! - [`cascade`]: inner PD + outer PI cascade, torque or rotor PWM output (seed 3).
 //! - [`task_space`], [`lugre`], [`rbf`]: the two-link arm's task-space laws (TJ, MTJ, computed
 //!   torque) and their LuGre and adaptive-RBF friction compensators (seed 2).
+//! - [`mlp`]: the seed-5 3-12-1 MLP inverse-model feedforward (weights from the host).
 //! - [`fastmath`]: `f32` sin/cos and exp.
 //! - [`controller`]: the [`controller::Controller`] trait and the run-time [`controller::Law`].
 //! - [`app`]: handshake, configuration, lockstep and failsafe over any byte transport.
@@ -43,6 +44,7 @@ pub mod fixed;
 pub mod fuzzy_pid;
 pub mod loop_io;
 pub mod lugre;
+pub mod mlp;
 #[cfg(target_os = "none")]
 pub mod mps2;
 pub mod pi;

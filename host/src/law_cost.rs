@@ -11,8 +11,9 @@ use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_hil::transport::{LinkError, Transport};
 use plantlab_shared::params::{
     CascadeOutput, CascadeParams, FrictionCompensation, FuzzyPidParams, LoopIo, LuGreParams,
-    PidParams, PiezoStageParams, PrandtlIshlinskiiModel, PrandtlIshlinskiiParams, RbfParams,
-    SecondOrderModel, SlidingModeParams, TaskSpaceLaw, TaskSpaceParams, ThrustMap, TwoLinkArm,
+    MlpParams, PidParams, PiezoStageParams, PrandtlIshlinskiiModel, PrandtlIshlinskiiParams,
+    RbfParams, SecondOrderModel, SlidingModeParams, TaskSpaceLaw, TaskSpaceParams, ThrustMap,
+    TwoLinkArm,
 };
 use plantlab_shared::{Actuate, Channels, Configure, ControllerConfig, Frame, Sensor};
 use std::f64::consts::PI;
@@ -92,6 +93,19 @@ fn loop_io() -> LoopIo {
     }
 }
 
+/// The seed-5 actuator's loop: 10 kHz, 0.1 µm counts, a semi-bipolar −30…150 V drive in 16-bit
+/// counts (as the seed-1 stage: the valleys after a cycle need a negative drive).
+fn play_io() -> LoopIo {
+    LoopIo {
+        dt_s: 1e-4,
+        sensor_lsb: 1e-7,
+        dac_lsb: 180.0 / 65_535.0,
+        u_min: -30.0,
+        u_max: 150.0,
+        u_safe: 0.0,
+    }
+}
+
 /// A seed-5-like actuator for the Prandtl–Ishlinskii inverse: 10 play operators 15 V apart,
 /// 3.6 µm/V in all.
 pub fn seed5_play_model() -> PrandtlIshlinskiiModel {
@@ -142,15 +156,7 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
         derivative_filter_s: 10e-3,
     };
     let play = PrandtlIshlinskiiParams {
-        io: LoopIo {
-            dt_s: 1e-4,
-            sensor_lsb: 1e-7,
-            // Semi-bipolar, as the seed-1 stage: the valleys after a cycle need a negative drive.
-            dac_lsb: 180.0 / 65_535.0,
-            u_min: -30.0,
-            u_max: 150.0,
-            u_safe: 0.0,
-        },
+        io: play_io(),
         kp_v_per_m: 1e4,
         ki_v_per_m_s: 2e7,
         model: seed5_play_model(),
@@ -229,6 +235,12 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
                 }),
             )),
             sensors: arm_script(steps),
+        },
+        LawScript {
+            name: "mlp",
+            what: "3-12-1 MLP inverse-model feedforward, one axis",
+            controller: ControllerConfig::Mlp(MlpParams::untrained(play_io(), 0x9e37_79b9)),
+            sensors: tracking_script(steps, 1e-4, 1, 5_000.0),
         },
         LawScript {
             name: "cascade",

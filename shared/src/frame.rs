@@ -16,7 +16,7 @@
 //! gives, as on a real board: compact frames and a bit-exact fixed-point path.
 
 use crate::params::{
-    CascadeParams, FuzzyPidParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams,
+    CascadeParams, FuzzyPidParams, MlpParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams,
     SlidingModeParams, TaskSpaceParams,
 };
 use serde::{Deserialize, Serialize};
@@ -27,15 +27,16 @@ pub const PROTOCOL_VERSION: u16 = 1;
 /// Most signal channels a [`Sensor`] or [`Actuate`] frame carries.
 pub const MAX_CHANNELS: usize = 4;
 
-/// Largest un-stuffed payload: tag, postcard body and CRC, in bytes.
-pub const MAX_PAYLOAD_LEN: usize = 192;
+/// Largest un-stuffed payload: tag, postcard body and CRC, in bytes (room for a Configure
+/// carrying the 61 weights of the MLP feedforward).
+pub const MAX_PAYLOAD_LEN: usize = 320;
 
 /// Largest frame on the wire, in bytes: payload, COBS overhead and the `0x00` delimiter.
 pub const MAX_FRAME_LEN: usize = MAX_PAYLOAD_LEN + MAX_PAYLOAD_LEN / 254 + 1 + 1;
 
 /// The field layout of every frame, in declaration order; [`SCHEMA_HASH`] is its FNV-1a hash, so
 /// two sides built from different layouts refuse each other at Hello. Edit with the types.
-pub const SCHEMA: &str = "plantlab/1;\
+pub const SCHEMA: &str = "plantlab/1;max_payload:320;\
 Hello{protocol_version:u16,schema_hash:u32,build:str32,capabilities:u32,cost_clock_hz:u32};\
 Configure{link:LinkConfig{timeout_ms:u32,max_consecutive_bad_frames:u16},\
 controller:enum{Off,PiezoStage{dt_s:f32,feedforward:bool,sensor_lsb_m:f32,dac_lsb_v:f32,\
@@ -58,7 +59,9 @@ mass_kg:[f32;2],com_m:[f32;2],inertia_kg_m2:[f32;2],gravity_m_s2:f32},law:enum{T
 ModifiedTransposeJacobian{e_max_m:[f32;2],e_dot_max_m_s:[f32;2],k_max:f32},ComputedTorque},\
 friction:enum{None,LuGre{fc_nm:f32,fs_nm:f32,stribeck_rad_s:f32,sigma0_nm_per_rad:f32,\
 sigma1_nm_s_per_rad:f32,sigma2_nm_s_per_rad:f32},Rbf{centres:u8,omega_max_rad_s:f32,\
-width_rad_s:f32,gain:f32,leakage:f32,weight_limit_nm:f32,lambda_per_s:f32}}}}};\
+width_rad_s:f32,gain:f32,leakage:f32,weight_limit_nm:f32,lambda_per_s:f32}}},\
+Mlp{io:LoopIo,input_scale:[f32;3],hidden_weights:vec36<f32>,hidden_biases:vec12<f32>,\
+output_weights:vec12<f32>,output_bias:f32}}};\
 Sensor{seq:u32,t_us:u32,y:vec4<i32>,r:vec4<i32>};\
 Actuate{seq:u32,u:vec4<i32>,cost:u32,flags:u8};\
 Status{configured:bool,failsafe:bool,counters:{frames_ok:u32,bad_cobs:u32,bad_crc:u32,\
@@ -182,6 +185,8 @@ pub enum ControllerConfig {
     Cascade(CascadeParams),
     /// Task-space control of a two-link arm (seed 2), see [`TaskSpaceParams`].
     TaskSpace(TaskSpaceParams),
+    /// MLP inverse-model feedforward (seed 5), see [`MlpParams`].
+    Mlp(MlpParams),
 }
 
 /// Select and parameterise the firmware's control law.
@@ -317,6 +322,9 @@ impl ErrorReport {
 }
 
 /// Any frame of the protocol.
+// No allocator to box a Configure into on the MCU; one frame is decoded at a time, so its size
+// is paid once.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Frame {
     /// See [`Hello`].

@@ -673,6 +673,87 @@ impl TaskSpaceParams {
     }
 }
 
+/// Hidden neurons of the MLP feedforward (seed 5's BP network).
+pub const MLP_HIDDEN: usize = 12;
+/// Inputs of the MLP feedforward.
+pub const MLP_INPUTS: usize = 3;
+
+/// MLP inverse-model feedforward (seed 5's GA-BP network, 3-12-1): inputs
+/// `[r(t), r(t − T), u(t − T)]` (desired displacement now and one period before, in m, and the
+/// previous drive, in V), each times its `input_scale`; a log-sigmoid hidden layer
+/// `h = 1/(1 + exp(−(W·x + b)))` and a linear output `u = w_out·h + b_out`, in V, clamped to the
+/// limits. The weights come from the host (trained there).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MlpParams {
+    /// Period, scales (output unit m, drive unit V) and limits.
+    pub io: LoopIo,
+    /// Scale of each input onto the network's (per m, per m, per V).
+    pub input_scale: [f32; MLP_INPUTS],
+    /// Hidden weights, row by row (neuron j: elements 3j … 3j + 2).
+    pub hidden_weights: heapless::Vec<f32, { MLP_HIDDEN * MLP_INPUTS }>,
+    /// Hidden biases.
+    pub hidden_biases: heapless::Vec<f32, MLP_HIDDEN>,
+    /// Output weights, in V.
+    pub output_weights: heapless::Vec<f32, MLP_HIDDEN>,
+    /// Output bias, in V.
+    pub output_bias: f32,
+}
+
+impl MlpParams {
+    /// An untrained network on `io`: input scales 2000 /m, 2000 /m, 0.01 /V, weights and biases
+    /// uniform in ±1 (output weights ±10 V) from an xorshift sequence started at `seed`
+    /// (nonzero), output bias 60 V. A starting point for training, and a stand-in where only
+    /// the network's shape matters (its step cost).
+    pub fn untrained(io: LoopIo, seed: u32) -> Self {
+        let mut state = seed.max(1);
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state as f32 / u32::MAX as f32 * 2.0 - 1.0
+        };
+        Self {
+            io,
+            input_scale: [2e3, 2e3, 0.01],
+            hidden_weights: (0..MLP_HIDDEN * MLP_INPUTS).map(|_| next()).collect(),
+            hidden_biases: (0..MLP_HIDDEN).map(|_| next()).collect(),
+            output_weights: (0..MLP_HIDDEN).map(|_| 10.0 * next()).collect(),
+            output_bias: 60.0,
+        }
+    }
+
+    /// Check every field: all 61 weights present and finite.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        self.io.validate()?;
+        for &v in &self.input_scale {
+            check(true, "input_scale", v)?;
+        }
+        let lengths = [
+            (
+                self.hidden_weights.len(),
+                MLP_HIDDEN * MLP_INPUTS,
+                "hidden_weights",
+            ),
+            (self.hidden_biases.len(), MLP_HIDDEN, "hidden_biases"),
+            (self.output_weights.len(), MLP_HIDDEN, "output_weights"),
+        ];
+        for (len, want, field) in lengths {
+            check(len == want, field, len as f32)?;
+        }
+        for &v in &self.hidden_weights {
+            check(true, "hidden_weights", v)?;
+        }
+        for &v in &self.hidden_biases {
+            check(true, "hidden_biases", v)?;
+        }
+        for &v in &self.output_weights {
+            check(true, "output_weights", v)?;
+        }
+        check(true, "output_bias", self.output_bias)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
