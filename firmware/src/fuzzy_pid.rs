@@ -196,13 +196,11 @@ impl Controller for FuzzyPid {
             kd_s: kp * td,
         };
         let out = self.pid.step(&self.gains, &self.filter, &self.io, e, y);
-        match self.io.emit(out.u, out.saturated, u) {
-            Some(flags) => flags,
-            None => {
-                self.reset();
-                StepFlags::BAD_INPUT
-            }
-        }
+        let (pid, error_rate) = (&mut self.pid, &mut self.error_rate);
+        self.io.finish(out.u, out.saturated, u, || {
+            *pid = PidCore::default();
+            *error_rate = RateFilter::default();
+        })
     }
 
     fn safe_output(&self, u: &mut Channels) {

@@ -96,6 +96,22 @@ impl LoopScale {
         })
     }
 
+    /// Finish a step with [`LoopScale::emit`]: its flags, or, when it refused a non-finite
+    /// drive, `reset` run and the bad-input flags.
+    #[inline]
+    pub fn finish(
+        &self,
+        u: f32,
+        saturated: bool,
+        out: &mut Channels,
+        reset: impl FnOnce(),
+    ) -> StepFlags {
+        self.emit(u, saturated, out).unwrap_or_else(|| {
+            reset();
+            StepFlags::BAD_INPUT
+        })
+    }
+
     /// Write the safe drive and flag the step's inputs as unusable.
     pub fn refuse(&self, out: &mut Channels) -> StepFlags {
         self.safe_output(out);

@@ -84,16 +84,12 @@ impl Controller for Mlp {
         }
         let (drive, saturated) = self.io.clamp(drive);
         self.previous_reference = Some(r);
-        match self.io.emit(drive, saturated, u) {
-            Some(flags) => {
-                self.previous_drive = drive;
-                flags
-            }
-            None => {
-                self.reset();
-                StepFlags::BAD_INPUT
-            }
-        }
+        self.previous_drive = drive;
+        let (reference, previous) = (&mut self.previous_reference, &mut self.previous_drive);
+        self.io.finish(drive, saturated, u, || {
+            *reference = None;
+            *previous = 0.0;
+        })
     }
 
     fn safe_output(&self, u: &mut Channels) {

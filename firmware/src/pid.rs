@@ -169,13 +169,9 @@ impl Controller for Pid {
         };
         let e = self.io.to_si(r.saturating_sub(y));
         let out = self.state.step(&self.gains, &self.filter, &self.io, e, y);
-        match self.io.emit(out.u, out.saturated, u) {
-            Some(flags) => flags,
-            None => {
-                self.reset();
-                StepFlags::BAD_INPUT
-            }
-        }
+        let state = &mut self.state;
+        self.io
+            .finish(out.u, out.saturated, u, || *state = Default::default())
     }
 
     fn safe_output(&self, u: &mut Channels) {
