@@ -22,5 +22,6 @@ fn main() {
         println!("cargo:warning=copying memory.x to {}: {e}", out.display());
         std::process::exit(1);
     }
-    println!("cargo:rustc-link-search={}", out.display());
+    // For this package's binaries only: a board binary depending on this library brings its own.
+    println!("cargo:rustc-link-arg-bins=-L{}", out.display());
 }

@@ -22,7 +22,8 @@
 //! - [`fastmath`]: `f32` sin/cos and exp.
 //! - [`controller`]: the [`controller::Controller`] trait and the run-time [`controller::Law`].
 //! - [`app`]: handshake, configuration, lockstep and failsafe over any byte transport.
-//! - `mps2` (bare-metal targets only): UART and SysTick of QEMU's mps2-an386, for the binaries.
+//! - `mps2` (bare-metal targets, feature `mps2`, on by default): UART, SysTick and the panic and
+//!   fault handlers of QEMU's mps2-an386, for the binaries (a board binary turns it off).
 #![no_std]
 #![deny(
     clippy::unwrap_used,
@@ -45,7 +46,7 @@ pub mod fuzzy_pid;
 pub mod loop_io;
 pub mod lugre;
 pub mod mlp;
-#[cfg(target_os = "none")]
+#[cfg(all(target_os = "none", feature = "mps2"))]
 pub mod mps2;
 pub mod pi;
 pub mod pid;

@@ -3,7 +3,8 @@
 //! 1. the Rust target `thumbv7em-none-eabihf` (rustup), and `qemu-system-arm` (apt-get, when
 //!    running as root; otherwise it says what to run);
 //! 2. `cargo fmt --check`, clippy with `-D warnings` on the host and on the MCU target;
-//! 3. the MCU binaries in release, and the firmware's host build printing its settings schema;
+//! 3. the MCU binaries in release (QEMU and the NUCLEO-F446RE board), and the firmware's host
+//!    builds printing their settings;
 //! 4. `cargo test --workspace -- --include-ignored` (QEMU end-to-end tests included).
 
 use anyhow::{bail, Context, Result};
@@ -121,7 +122,7 @@ fn run_cargo(args: &[&str]) -> Result<()> {
 
 fn test() -> Result<()> {
     setup()?;
-    let steps: [&[&str]; 6] = [
+    let steps: [&[&str]; 9] = [
         &["fmt", "--all", "--check"],
         &[
             "clippy",
@@ -151,6 +152,25 @@ fn test() -> Result<()> {
             MCU_TARGET,
             "--bins",
         ],
+        // The NUCLEO-F446RE board binary (built, not flashed: no board in CI).
+        &[
+            "clippy",
+            "-p",
+            "plantlab-fw-nucleo",
+            "--target",
+            MCU_TARGET,
+            "--",
+            "-D",
+            "warnings",
+        ],
+        &[
+            "build",
+            "--release",
+            "-p",
+            "plantlab-fw-nucleo",
+            "--target",
+            MCU_TARGET,
+        ],
         // The firmware's host build prints its settings schema.
         &[
             "run",
@@ -160,6 +180,7 @@ fn test() -> Result<()> {
             "--bin",
             "plantlab-fw-qemu",
         ],
+        &["run", "--quiet", "-p", "plantlab-fw-nucleo"],
         &["test", "--workspace", "--", "--include-ignored"],
     ];
     steps.iter().try_for_each(|args| run_cargo(args))
