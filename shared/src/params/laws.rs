@@ -579,9 +579,10 @@ pub struct TaskSpaceParams {
     pub torque_lsb_nm: f32,
     /// Torque limit of each joint (symmetric), in N·m; the failsafe torque is 0.
     pub torque_limit_nm: f32,
-    /// Task-space stiffness Kp per coordinate, in N/m.
+    /// Task-space stiffness Kp per coordinate, in N/m (computed torque: an acceleration gain,
+    /// in 1/s²).
     pub kp_n_per_m: [f32; 2],
-    /// Task-space damping Kd per coordinate, in N·s/m.
+    /// Task-space damping Kd per coordinate, in N·s/m (computed torque: in 1/s).
     pub kd_n_s_per_m: [f32; 2],
     /// Time constant of the rate filters, in s (0: none).
     pub derivative_filter_s: f32,
