@@ -15,13 +15,12 @@
 //! - The restoring term is one product: `β·h + γ·sgn(du)·|h| = (β ± γ)·h`, with `+` when `du`
 //!   and `h` have the same sign; `β ± γ` in Q0.32 per volt (so `β + |γ| < 0.5 /V`).
 //! - `α` as a [`Gain`] from Q15.16 to Q8.23 (`α < 2`, resolution 10⁻⁹); `sensor_lsb/g` as a
-//!   [`Gain`] from 23-bit counts to Q15.16.
+//!   [`ShiftedGain`] from counts to Q15.16.
 //!
 //! The rounding of each sub-step is at most 1.5·2⁻²³ V and the model's own contraction (rate
 //! β per volt of travel) keeps it from accumulating over a cycle.
 
-use crate::fixed::{saturate_bits, Gain, WideGain, ONE_VOLT, VOLT_FRAC};
-use crate::pi::ERROR_BITS;
+use crate::fixed::{mantissa, saturate_bits, Gain, ShiftedGain, ONE_VOLT, VOLT_FRAC};
 use plantlab_shared::params::BoucWenParams;
 
 /// Largest voltage increment of one Euler sub-step, in V (β·0.5 V ≈ 0.005 for the seed set).
@@ -54,9 +53,8 @@ pub enum BoucWenRangeError {
 /// Immutable coefficients of the inverse.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoucWenInverseConfig {
-    /// Sensor counts (saturated to [`ERROR_BITS`]) → Q15.16 volts: `sensor_lsb / g`, below 256
-    /// (3.9 mV per count).
-    counts_to_q16: Gain<23, ERROR_BITS>,
+    /// Sensor counts → Q15.16 volts: `sensor_lsb / g`.
+    counts_to_q16: ShiftedGain,
     /// α, from a Q15.16 increment to a Q8.23 one.
     alpha: Gain<23, 17>,
     /// `β + γ` in Q0.32 per volt: restoring coefficient when `du` and `h` have the same sign.
@@ -75,7 +73,7 @@ impl BoucWenInverseConfig {
         gain_m_per_v: f32,
         sensor_lsb_m: f32,
     ) -> Result<Self, BoucWenRangeError> {
-        let per_volt_q32 = |c: f64| WideGain::<32, 32>::new(c).map(WideGain::mantissa);
+        let per_volt_q32 = mantissa::<32>;
         let (beta, gamma) = (params.beta_per_v as f64, params.gamma_per_v as f64);
         let bound_v = params.h_bound_v();
         let fits_bound = beta > gamma.abs() && bound_v.is_finite() && bound_v < 255.0;
@@ -89,8 +87,9 @@ impl BoucWenInverseConfig {
         let alpha = Gain::new(params.alpha as f64 * (1 << (H_FRAC - VOLT_FRAC)) as f64)
             .filter(|_| params.alpha < 2.0)
             .ok_or(BoucWenRangeError::Alpha)?;
-        let counts_to_q16 = Gain::new(sensor_lsb_m as f64 / gain_m_per_v as f64 * ONE_VOLT as f64)
-            .ok_or(BoucWenRangeError::Gain)?;
+        let counts_to_q16 =
+            ShiftedGain::new(sensor_lsb_m as f64 / gain_m_per_v as f64 * ONE_VOLT as f64)
+                .ok_or(BoucWenRangeError::Gain)?;
         Ok(Self {
             counts_to_q16,
             alpha,
@@ -263,8 +262,9 @@ mod tests {
             bw.observe(&cfg, u);
             assert!(bw.h_q16().abs() <= bound, "{}", bw.h_q16());
         }
-        // Saturates instead of wrapping: beyond 23 bits a desired position acts as the largest.
-        let largest = bw.feedforward(&cfg, (1 << 22) - 1);
+        // Saturates instead of wrapping: beyond its input limit a desired position acts as the
+        // largest.
+        let largest = bw.feedforward(&cfg, cfg.counts_to_q16.input_limit());
         assert!(largest > 0);
         assert_eq!(bw.feedforward(&cfg, i32::MAX), largest);
         assert!(bw.feedforward(&cfg, i32::MIN) < 0);

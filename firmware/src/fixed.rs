@@ -5,12 +5,12 @@
 //! - Positions are raw sensor counts (`i32`), their SI size the configured `sensor_lsb_m`.
 //! - Integrator states are Q31.32 volts in an `i64`, so that `ki·dt·e` increments of 10⁻⁷ V per
 //!   step still accumulate (resolution 2.3·10⁻¹⁰ V).
-//! - A real coefficient is a [`Gain`] (or a [`WideGain`] when the product stays 64-bit): a
-//!   mantissa with `FRAC` fractional bits fixed at compile time, applied to an input saturated to
-//!   `IN_BITS` bits. With both formats constants, a product is one `ssat`, one 32×32→64 multiply,
-//!   a rounding add and a constant shift on the Cortex-M4 — no 64-bit variable shift, no 64-bit
-//!   clamp. The constructor refuses a value whose mantissa or product would not fit, so no
-//!   product can wrap for any input.
+//! - A real coefficient is a [`Gain`] when its range is known in advance: a mantissa with `FRAC`
+//!   fractional bits fixed at compile time, applied to an input saturated to `IN_BITS` bits — one
+//!   `ssat`, one shift and one `smmulr` on the Cortex-M4. A coefficient whose range depends on
+//!   the configuration (gains per sensor count) is a [`ShiftedGain`], its shift chosen at
+//!   configuration: one clamp more. The constructors refuse a value whose mantissa or product
+//!   would not fit, so no product can wrap for any input.
 
 /// Fractional bits of a Q15.16 voltage.
 pub const VOLT_FRAC: u32 = 16;
@@ -18,8 +18,19 @@ pub const VOLT_FRAC: u32 = 16;
 /// One volt in Q15.16.
 pub const ONE_VOLT: i32 = 1 << VOLT_FRAC;
 
-/// The mantissa `round(value·2^FRAC)` when it fits an `i32`.
-fn mantissa<const FRAC: u32>(value: f64) -> Option<i32> {
+/// Bits of a Q15.16 drive of a fixed-point law: limits within ±1024 V.
+pub const DRIVE_BITS: u32 = 27;
+
+/// Largest |drive limit| a fixed-point law accepts, in V.
+pub const MAX_DRIVE_V: f32 = 1023.0;
+
+/// Q15.16 volts (27 bits) → DAC counts: below 2 counts per Q15.16 step, monotone, so a drive
+/// within the limits maps within the DAC limits.
+pub type VoltsToDac = Gain<30, DRIVE_BITS>;
+
+/// The mantissa `round(value·2^FRAC)` when it fits an `i32` (a coefficient with `FRAC`
+/// fractional bits).
+pub fn mantissa<const FRAC: u32>(value: f64) -> Option<i32> {
     let scaled = value * (1u64 << FRAC) as f64;
     (scaled.is_finite() && scaled.abs() < i32::MAX as f64).then(|| round_to_i64(scaled) as i32)
 }
@@ -32,13 +43,6 @@ pub fn saturate_bits<const BITS: u32>(x: i32) -> i32 {
     } else {
         x.clamp(-(1 << (BITS - 1)), (1 << (BITS - 1)) - 1)
     }
-}
-
-/// `(x·mant) >> FRAC`, rounded to nearest; exact in `i64` for any `i32` operands.
-#[inline(always)]
-fn product<const FRAC: u32>(x: i32, mant: i32) -> i64 {
-    let half = if FRAC == 0 { 0 } else { 1i64 << (FRAC - 1) };
-    (x as i64 * mant as i64 + half) >> FRAC
 }
 
 /// A real coefficient `mant·2^−FRAC` applied to inputs saturated to `IN_BITS` bits, whose product
@@ -79,33 +83,60 @@ impl<const FRAC: u32, const IN_BITS: u32> Gain<FRAC, IN_BITS> {
     }
 }
 
-/// A real coefficient `mant·2^−FRAC` whose products are kept in 64 bits (integrator increments).
+/// A real coefficient with its shift chosen at configuration: `value = mant·2^(shift−32)`, with
+/// `2^30 ≤ |mant| < 2^31` (31-bit precision) for any `|value|` from 1/4 up to 2³⁰ and an absolute
+/// resolution of 2⁻³² below 1/4. The input is
+/// clamped to `±(2^(31−shift) − 1)` so that `x << shift` fits an `i32`, and the product is the
+/// rounded high word of one 32×32 multiply (`smmulr`): clamp, shift and multiply, five
+/// instructions on the Cortex-M4. The clamp never bites before the product reaches `2^29`, so
+/// where the result is a drive in Q15.16 it only ever cuts far beyond any drive limit
+/// (8192 V); the product itself stays below `2^30`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct WideGain<const FRAC: u32, const IN_BITS: u32> {
+pub struct ShiftedGain {
     mant: i32,
+    shift: u32,
+    /// Largest input magnitude, `2^(31−shift) − 1`.
+    limit: i32,
 }
 
-impl<const FRAC: u32, const IN_BITS: u32> WideGain<FRAC, IN_BITS> {
-    /// The coefficient nearest to `value`, or `None` when it is not finite or its mantissa does
-    /// not fit (`|value| ≥ 2^(31−FRAC)`).
+impl ShiftedGain {
+    /// The coefficient nearest to `value`, or `None` when it is not finite or `|value| ≥ 2^30`.
     pub fn new(value: f64) -> Option<Self> {
-        mantissa::<FRAC>(value).map(|mant| Self { mant })
+        if !value.is_finite() || value.abs() >= (1u32 << 30) as f64 {
+            return None;
+        }
+        // Smallest shift with |value|·2^(32−shift) < 2^31, i.e. |value| < 2^(shift−1).
+        let mut shift = 0u32;
+        while shift < 31 && value.abs() >= (1u64 << shift) as f64 / 2.0 {
+            shift += 1;
+        }
+        let mant = round_to_i64(value * (1u64 << (32 - shift)) as f64);
+        let mant = i32::try_from(mant).ok()?;
+        Some(Self {
+            mant,
+            shift,
+            limit: ((1u64 << (31 - shift)) - 1) as i32,
+        })
     }
 
     /// The value this coefficient holds.
     pub fn value(self) -> f64 {
-        self.mant as f64 / (1u64 << FRAC) as f64
+        self.mant as f64 * (1u64 << self.shift) as f64 / (1u64 << 32) as f64
     }
 
-    /// The mantissa, `value·2^FRAC`.
-    pub fn mantissa(self) -> i32 {
-        self.mant
+    /// Largest input magnitude the product takes as is.
+    pub fn input_limit(self) -> i32 {
+        self.limit
     }
 
-    /// `sat(x)·value`, rounded to nearest, exact in `i64` (`|result| < 2^(IN_BITS+30−FRAC)`).
+    /// `clamp(x)·value`, rounded to nearest; `|result| < 2^30`.
+    // Not `ops::Mul`: a coefficient times a sample, clamping its input, is no operator.
+    #[allow(clippy::should_implement_trait)]
     #[inline(always)]
-    pub fn mul_wide(self, x: i32) -> i64 {
-        product::<FRAC>(saturate_bits::<IN_BITS>(x), self.mant)
+    pub fn mul(self, x: i32) -> i32 {
+        // max/min rather than clamp: limit ≥ 0 by construction, no check at run time.
+        let aligned = x.max(-self.limit).min(self.limit) << self.shift;
+        ((aligned as i64 * self.mant as i64 + (1 << 31)) >> 32) as i32
     }
 }
 
@@ -152,8 +183,8 @@ mod tests {
         // Product: 2^23 · 300 > 2^31 although the mantissa 300·2^16 fits.
         assert_eq!(Gain::<24, 24>::new(300.0), None);
         assert_eq!(Gain::<20, 20>::new(f64::NAN), None);
-        assert_eq!(WideGain::<12, 24>::new(f64::INFINITY), None);
-        assert!(WideGain::<12, 24>::new(70_866.0).is_some());
+        assert_eq!(mantissa::<12>(f64::INFINITY), None);
+        assert_eq!(mantissa::<12>(70_866.0), Some(290_267_136));
         let g = Gain::<32, 32>::new(0.005_56).unwrap();
         assert!((g.value() - 0.005_56).abs() < 1e-9);
     }
@@ -164,6 +195,20 @@ mod tests {
         assert_eq!(saturate_bits::<17>(-100_000), -65_536);
         assert_eq!(saturate_bits::<17>(-12), -12);
         assert_eq!(saturate_bits::<32>(i32::MIN), i32::MIN);
+    }
+
+    #[test]
+    fn shifted_gain_keeps_full_precision_across_magnitudes() {
+        for v in [
+            3.0e-9, 1.1e-4, 0.102, 0.92, 7.2, 72.2, 3900.0, -4.2e4, 1.0e8,
+        ] {
+            let g = ShiftedGain::new(v).unwrap();
+            let resolution = 2f64.powi(-33) + v.abs() * 2f64.powi(-30);
+            assert!((g.value() - v).abs() <= resolution, "{v}: {}", g.value());
+        }
+        assert_eq!(ShiftedGain::new(f64::NAN), None);
+        assert_eq!(ShiftedGain::new(2.0e9), None);
+        assert_eq!(ShiftedGain::new(0.0).unwrap().mul(i32::MAX), 0);
     }
 
     proptest! {
@@ -189,11 +234,20 @@ mod tests {
         }
 
         #[test]
-        fn wide_gain_is_exact(x in any::<i32>(), v in -5.0e5f64..5.0e5) {
-            let g = WideGain::<12, 24>::new(v).unwrap();
-            let xs = x.clamp(-(1 << 23), (1 << 23) - 1) as f64;
+        fn shifted_gain_is_the_rounded_product_of_the_clamped_input(
+            x in any::<i32>(), v in -1.0e9f64..1.0e9, scale in -40i32..0) {
+            let v = v * 2f64.powi(scale);
+            let g = ShiftedGain::new(v).unwrap();
+            let lim = g.input_limit() as f64;
+            let xs = (x as f64).clamp(-lim, lim);
             let exact = xs * g.value();
-            prop_assert!((g.mul_wide(x) as f64 - exact).abs() <= 0.5);
+            prop_assert!((g.mul(x) as f64 - exact).abs() <= 0.5 + exact.abs() * 1e-15);
+            prop_assert!((g.mul(x) as f64).abs() < (1u32 << 30) as f64);
+            // The clamp only bites beyond a product of 2^29.
+            if (x as f64 * g.value()).abs() < (1u32 << 29) as f64 {
+                prop_assert!((x as f64).abs() <= lim);
+            }
         }
+
     }
 }

@@ -5,19 +5,12 @@
 //! `±(u_max − u_min)`. The integral is stored as volts (ki·e already applied), so a gain change
 //! does not jump the output.
 //!
-//! Fixed point: the error in sensor counts, saturated to [`ERROR_BITS`] for the proportional path
-//! and [`INTEGRATED_ERROR_BITS`] for the integral; `kp` a [`Gain`] to Q15.16 volts; the integral
+//! Fixed point: the error in sensor counts; `kp` and `ki·dt` as [`ShiftedGain`]s (any value, full
+//! precision; the error is clamped only where the product passes 8192 V); the integral
 //! in Q9.22 volts ([`INTEGRAL_FRAC`]: ±512 V, resolution 2.4·10⁻⁷ V), so that increments of a
 //! few 10⁻⁶ V per step still accumulate. Output spans above [`MAX_SPAN_V`] are refused.
 
-use crate::fixed::{Gain, VOLT_FRAC};
-
-/// Bits of the error the proportional path acts on: ±2²² counts (±4.2 mm at 1 nm per count),
-/// far beyond any stroke; a larger error acts as the largest one.
-pub const ERROR_BITS: u32 = 23;
-
-/// Bits of the error one integral increment acts on: ±2¹⁹ counts (±0.52 mm at 1 nm per count).
-pub const INTEGRATED_ERROR_BITS: u32 = 20;
+use crate::fixed::{ShiftedGain, VOLT_FRAC};
 
 /// Fractional bits of the integral (Q9.22 volts in an `i32`).
 pub const INTEGRAL_FRAC: u32 = 22;
@@ -28,9 +21,9 @@ pub const MAX_SPAN_V: f32 = 511.0;
 /// Which PI setting does not fit the fixed-point formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PiRangeError {
-    /// `kp·sensor_lsb` reaches 3.9 mV per count.
+    /// `kp·sensor_lsb` is not finite or reaches 2¹⁴ V per count.
     Kp,
-    /// `ki·dt·sensor_lsb` reaches 4.9·10⁻⁴ V per count and step.
+    /// `ki·dt·sensor_lsb` is not finite or reaches 256 V per count and step.
     Ki,
     /// The output span exceeds [`MAX_SPAN_V`] or the limits are not ordered.
     Span,
@@ -39,11 +32,10 @@ pub enum PiRangeError {
 /// Immutable PI coefficients, in sensor counts and Q15.16 volts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PiConfig {
-    /// Proportional gain: Q15.16 volts per count, 23 fractional bits (below 256, i.e. 3.9 mV per
-    /// count).
-    kp: Gain<23, ERROR_BITS>,
-    /// Integral increment per step: Q9.22 volts per count, 20 fractional bits (below 2048).
-    ki_dt: Gain<20, INTEGRATED_ERROR_BITS>,
+    /// Proportional gain: Q15.16 volts per count.
+    kp: ShiftedGain,
+    /// Integral increment per step: Q9.22 volts per count.
+    ki_dt: ShiftedGain,
     /// Output limits, Q15.16.
     u_min: i32,
     u_max: i32,
@@ -63,11 +55,12 @@ impl PiConfig {
         u_max: i32,
     ) -> Result<Self, PiRangeError> {
         let lsb = sensor_lsb_m as f64;
-        let kp = Gain::new(kp_v_per_m as f64 * lsb * (1u64 << VOLT_FRAC) as f64)
+        let kp = ShiftedGain::new(kp_v_per_m as f64 * lsb * (1u64 << VOLT_FRAC) as f64)
             .ok_or(PiRangeError::Kp)?;
-        let ki_dt =
-            Gain::new(ki_v_per_m_s as f64 * dt_s as f64 * lsb * (1u64 << INTEGRAL_FRAC) as f64)
-                .ok_or(PiRangeError::Ki)?;
+        let ki_dt = ShiftedGain::new(
+            ki_v_per_m_s as f64 * dt_s as f64 * lsb * (1u64 << INTEGRAL_FRAC) as f64,
+        )
+        .ok_or(PiRangeError::Ki)?;
         let span = u_max as i64 - u_min as i64;
         let max_span = (MAX_SPAN_V as i64) << VOLT_FRAC;
         if span <= 0 || span > max_span {

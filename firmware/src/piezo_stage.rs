@@ -3,19 +3,13 @@
 
 use crate::bouc_wen::{BoucWenInverse, BoucWenInverseConfig, BoucWenRangeError, MAX_SPAN_V};
 use crate::controller::{Controller, StepFlags};
-use crate::fixed::{volts_to_q16, Gain, ONE_VOLT};
+use crate::fixed::{volts_to_q16, VoltsToDac, MAX_DRIVE_V, ONE_VOLT};
 use crate::pi::{Pi, PiConfig, PiRangeError};
 use plantlab_shared::params::{axis_field, PiezoStageParams};
 use plantlab_shared::{Channels, ErrorCode, ErrorReport};
 
 /// Number of axes of the stage.
 pub const AXES: usize = 2;
-
-/// Bits of a Q15.16 drive: limits within ±1024 V.
-const DRIVE_BITS: u32 = 27;
-
-/// Largest |drive limit| the law accepts, in V.
-pub const MAX_DRIVE_V: f32 = 1023.0;
 
 /// Immutable per-axis configuration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,9 +33,8 @@ pub struct PiezoStage {
     axes: [AxisConfig; AXES],
     state: [AxisState; AXES],
     feedforward: bool,
-    /// Q15.16 volts (|u| < 1024 V: 27 bits) → DAC counts, below 2 per Q15.16 step; monotone, so
-    /// a drive within the limits maps within the DAC limits.
-    q16_to_dac: Gain<30, DRIVE_BITS>,
+    /// Q15.16 volts → DAC counts.
+    q16_to_dac: VoltsToDac,
 }
 
 fn bad(field: &'static str, value: f32) -> ErrorReport {
@@ -53,7 +46,7 @@ impl PiezoStage {
     /// fixed-point formats (see [`crate::bouc_wen`], [`crate::pi`]).
     pub fn new(p: &PiezoStageParams) -> Result<Self, ErrorReport> {
         p.validate().map_err(|e| bad(e.field, e.value))?;
-        let q16_to_dac = Gain::new(1.0 / (p.dac_lsb_v as f64 * ONE_VOLT as f64))
+        let q16_to_dac = VoltsToDac::new(1.0 / (p.dac_lsb_v as f64 * ONE_VOLT as f64))
             .ok_or(bad("dac_lsb_v", p.dac_lsb_v))?;
         let mut axes = [None; AXES];
         for (i, (slot, a)) in axes.iter_mut().zip(p.axes.iter()).enumerate() {
@@ -113,7 +106,7 @@ fn axis_step(
     cfg: &AxisConfig,
     st: &mut AxisState,
     feedforward: bool,
-    q16_to_dac: Gain<30, DRIVE_BITS>,
+    q16_to_dac: VoltsToDac,
     y: i32,
     r: i32,
 ) -> (i32, bool) {

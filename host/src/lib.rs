@@ -2,7 +2,9 @@
 //!
 //! - [`demo`]: the main job, the seed-1 piezo-stage experiment closed loop.
 //! - [`mod@bench`]: the benchmarks behind `plantlab bench`.
+//! - [`law_cost`]: every control law driven by a scripted Sensor sequence, and its step cost.
 //! - [`plot`]: SVG figures.
+//! - [`tuning`]: tuning rules (Ziegler–Nichols).
 //! - [`table`]: numeric tables read from data files, with file:line:column errors.
 //! - [`hil`]: `plantlab hil`, one HIL run of any plant with effects and faults.
 //! - [`identify`]: identification methods and their search spaces.
@@ -11,5 +13,7 @@ pub mod bench;
 pub mod demo;
 pub mod hil;
 pub mod identify;
+pub mod law_cost;
 pub mod plot;
 pub mod table;
+pub mod tuning;
