@@ -105,13 +105,14 @@ impl ShiftedGain {
         if !value.is_finite() || value.abs() >= (1u32 << 30) as f64 {
             return None;
         }
-        // Smallest shift with |value|·2^(32−shift) < 2^31, i.e. |value| < 2^(shift−1).
-        let mut shift = 0u32;
-        while shift < 31 && value.abs() >= (1u64 << shift) as f64 / 2.0 {
+        // Smallest shift with |value|·2^(32−shift) < 2^31, i.e. |value| < 2^(shift−1) = bound.
+        let (mut shift, mut bound) = (0u32, 0.5f64);
+        while shift < 31 && value.abs() >= bound {
             shift += 1;
+            bound *= 2.0;
         }
-        let mant = round_to_i64(value * (1u64 << (32 - shift)) as f64);
-        let mant = i32::try_from(mant).ok()?;
+        // 2^(32−shift) = 2^31 / bound.
+        let mant = i32::try_from(round_to_i64(value * (2_147_483_648.0 / bound))).ok()?;
         Some(Self {
             mant,
             shift,
