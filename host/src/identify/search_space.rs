@@ -104,6 +104,68 @@ pub struct Optimum {
     pub converged: bool,
 }
 
+impl Optimum {
+    /// One line for the user: the best cost, the evaluations spent, and whether the optimiser met
+    /// its stopping rule or ran out of budget first.
+    pub fn summary(&self) -> String {
+        if self.converged {
+            format!(
+                "converged: best cost {:.6e} after {} evaluations",
+                self.cost, self.evaluations
+            )
+        } else {
+            format!(
+                "did not converge within {} evaluations; best cost {:.6e}",
+                self.evaluations, self.cost
+            )
+        }
+    }
+}
+
+/// Why an optimiser could not start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OptimiseError {
+    /// The search space is not a valid box.
+    #[error(transparent)]
+    Bounds(#[from] BoundsError),
+    /// A setting outside its range.
+    #[error("setting `{name}` = {value}: {need}")]
+    Setting {
+        /// The setting's name.
+        name: &'static str,
+        /// Its value, as given.
+        value: String,
+        /// What it must be.
+        need: &'static str,
+    },
+    /// The starting point has a different dimension than the bounds.
+    #[error("start point has {found} parameters, the bounds {expected}")]
+    StartDimension {
+        /// Parameters in the start point.
+        found: usize,
+        /// Parameters in the bounds.
+        expected: usize,
+    },
+}
+
+/// Check a setting, naming it in the error.
+pub fn check_setting<T: std::fmt::Display>(
+    name: &'static str,
+    value: T,
+    ok: bool,
+    need: &'static str,
+) -> Result<(), OptimiseError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(OptimiseError::Setting {
+            name,
+            value: value.to_string(),
+            need,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
