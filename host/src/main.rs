@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
-use plantlab_host::{bench, demo};
+use plantlab_host::{bench, demo, identify, table::TableError};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -45,6 +45,11 @@ enum Command {
         #[arg(long)]
         no_creep: bool,
     },
+    /// Identify model parameters from data files.
+    Identify {
+        #[command(subcommand)]
+        method: identify::cli::Method,
+    },
     /// Benchmarks: one `name: value unit` line per figure.
     Bench {
         /// Also write the figures as JSON to FILE.
@@ -78,13 +83,14 @@ fn main() -> ExitCode {
 }
 
 /// Errors the user fixes by changing the command: a port that does not open, a configuration
-/// the firmware refuses.
+/// the firmware refuses, a data file that cannot be used, a search space or setting out of range.
 fn is_bad_input(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
         matches!(
             c.downcast_ref::<LinkError>(),
             Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
-        )
+        ) || c.is::<TableError>()
+            || c.is::<identify::search_space::OptimiseError>()
     })
 }
 
@@ -113,6 +119,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             println!("wrote CSV runs and SVG plots to {}", out.display());
             Ok(())
         }
+        Command::Identify { method } => identify::cli::run(method),
         Command::Bench {
             json,
             no_qemu,

@@ -68,6 +68,26 @@ pub enum TableError {
         /// The file.
         path: PathBuf,
     },
+    /// Fewer data rows than the method needs.
+    #[error("{path}: {found} samples, need at least {need}")]
+    TooFewRows {
+        /// The file.
+        path: PathBuf,
+        /// Data rows in the file.
+        found: usize,
+        /// Rows needed.
+        need: usize,
+    },
+    /// A column that must vary (an excitation) is constant.
+    #[error("{path}: column `{name}` is constant ({value}): no excitation")]
+    Constant {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        name: String,
+        /// Its only value.
+        value: f64,
+    },
 }
 
 /// A rectangular table of finite numbers, stored by column.
@@ -245,6 +265,32 @@ impl Table {
             })
     }
 
+    /// Fail unless the table has at least `need` data rows.
+    pub fn require_rows(&self, need: usize) -> Result<(), TableError> {
+        if self.len() < need {
+            return Err(TableError::TooFewRows {
+                path: self.path.clone(),
+                found: self.len(),
+                need,
+            });
+        }
+        Ok(())
+    }
+
+    /// The column `name`, failing when it is constant (no excitation in it).
+    pub fn varying_column(&self, name: &str) -> Result<&[f64], TableError> {
+        let col = self.column(name)?;
+        let first = col.first().copied().unwrap_or(0.0);
+        if col.iter().all(|&v| v == first) {
+            return Err(TableError::Constant {
+                path: self.path.clone(),
+                name: name.to_owned(),
+                value: first,
+            });
+        }
+        Ok(col)
+    }
+
     /// The column at 0-based `index` (after dropping all-empty columns).
     pub fn column_at(&self, index: usize) -> Result<&[f64], TableError> {
         self.columns
@@ -301,6 +347,12 @@ mod tests {
         let e = parse("u,y\n1,2\n").unwrap().column("t").unwrap_err();
         assert_eq!(e.to_string(), "x.csv: no column `t` (columns: u,y)");
         assert!(matches!(parse("# only\n"), Err(TableError::Empty { .. })));
+        let t = parse("u,y\n2,1\n2,3\n").unwrap();
+        let e = t.varying_column("u").unwrap_err().to_string();
+        assert_eq!(e, "x.csv: column `u` is constant (2): no excitation");
+        assert_eq!(t.varying_column("y").unwrap(), [1.0, 3.0]);
+        let e = t.require_rows(3).unwrap_err().to_string();
+        assert_eq!(e, "x.csv: 2 samples, need at least 3");
     }
 
     proptest::proptest! {

@@ -3,7 +3,11 @@
 //! - [`search_space`]: parameter bounds and the result every optimiser returns.
 //! - [`pso`]: particle swarm optimisation (seed 1).
 //! - [`refine`]: Nelder–Mead refinement of a global optimum.
+//! - [`bouc_wen`]: the Bouc–Wen benchmark's model, simulator and grey-box fit.
+//! - [`cli`]: the `plantlab identify` subcommands.
 
+pub mod bouc_wen;
+pub mod cli;
 pub mod pso;
 pub mod refine;
 pub mod search_space;

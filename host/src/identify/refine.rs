@@ -19,6 +19,8 @@ pub struct NelderMeadRefine {
     pub cost_sd_tolerance: f64,
     /// Edge of the initial simplex, as a fraction of each parameter's range.
     pub initial_step_fraction: f64,
+    /// Restarts from the best point while they still improve it.
+    pub restarts: usize,
 }
 
 impl Default for NelderMeadRefine {
@@ -27,6 +29,7 @@ impl Default for NelderMeadRefine {
             max_iterations: 2000,
             cost_sd_tolerance: 1e-14,
             initial_step_fraction: 0.02,
+            restarts: 4,
         }
     }
 }
@@ -59,9 +62,31 @@ impl<F: Fn(&[f64]) -> f64> CostFunction for UnitCube<'_, F> {
 
 impl NelderMeadRefine {
     /// Refine `start` (usually a global optimiser's result): returns the better of the two, with
-    /// evaluations and trace continuing those of `start`. `converged` is the simplex's own
-    /// stopping rule.
+    /// evaluations and trace continuing those of `start`. The simplex is rebuilt around the best
+    /// point and run again (up to `restarts` times) while that still lowers the cost by more than
+    /// 1e-9 relative, since a collapsed simplex often stops short of the minimum. `converged`:
+    /// the last run met its own stopping rule.
     pub fn polish<F>(
+        &self,
+        bounds: &Bounds,
+        cost: &F,
+        start: &Optimum,
+    ) -> Result<Optimum, OptimiseError>
+    where
+        F: Fn(&[f64]) -> f64,
+    {
+        let mut best = self.polish_once(bounds, cost, start)?;
+        for _ in 0..self.restarts {
+            let before = best.cost;
+            best = self.polish_once(bounds, cost, &best)?;
+            if before - best.cost <= 1e-9 * before.abs() {
+                break;
+            }
+        }
+        Ok(best)
+    }
+
+    fn polish_once<F>(
         &self,
         bounds: &Bounds,
         cost: &F,

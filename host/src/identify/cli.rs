@@ -1,0 +1,141 @@
+//! `plantlab identify …`: the identification subcommands (arguments, progress, JSON and plots).
+
+use super::bouc_wen;
+use crate::table::TableError;
+use clap::Subcommand;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+
+/// The identification methods run on data files.
+#[derive(Debug, Subcommand)]
+pub enum Method {
+    /// Bouc–Wen benchmark: grey-box fit of mL, cL, kL, α, γ, δ (β = 1e3, ν = 1 fixed: with ν = 1
+    /// only βγ and βδ are identifiable) by PSO + Nelder–Mead on a training record, then the
+    /// free-run simulation RMSE on each test record. A record whose first output is zero is
+    /// simulated from rest, any other as a steady-state period.
+    BoucWen {
+        /// Training CSV with columns `u` (N) and `y` (m), 750 Hz.
+        #[arg(long)]
+        train: PathBuf,
+        /// Test CSV (same columns); repeat for several.
+        #[arg(long, required = true)]
+        test: Vec<PathBuf>,
+        /// Where to write the JSON report (`params`, `tests` [{file, rmse}]).
+        #[arg(long)]
+        json: PathBuf,
+        /// Folder for measured-vs-model SVG plots, one per test file.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Training samples used, from the start of the record.
+        #[arg(long, default_value_t = 8192)]
+        train_samples: usize,
+        /// PSO swarm size.
+        #[arg(long, default_value_t = 40)]
+        particles: usize,
+        /// PSO iterations.
+        #[arg(long, default_value_t = 200)]
+        iterations: usize,
+        /// PSO random seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Nelder–Mead iteration budget per restart.
+        #[arg(long, default_value_t = 2000)]
+        refine_iterations: u64,
+    },
+}
+
+/// A progress bar over `len` steps: drawn on a terminal, hidden when stderr is piped.
+pub fn progress(len: usize, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len as u64);
+    if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {elapsed}") {
+        bar.set_style(style);
+    }
+    bar.set_message(what.to_owned());
+    bar
+}
+
+/// Read several records, failing on the first bad one.
+fn read_all<T>(
+    paths: &[PathBuf],
+    read: impl Fn(&Path) -> Result<T, TableError>,
+) -> Result<Vec<T>, TableError> {
+    paths.iter().map(|p| read(p)).collect()
+}
+
+/// Write `value` as pretty JSON to `path`, atomically.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    plantlab_hil::record::write_atomically(path, text.as_bytes())
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+}
+
+/// File stem for plot names.
+fn stem(path: &Path) -> String {
+    path.file_stem()
+        .map_or_else(|| "record".into(), |s| s.to_string_lossy().into_owned())
+}
+
+/// Run one identification subcommand; results go to stdout, progress to stderr.
+pub fn run(method: Method) -> anyhow::Result<()> {
+    match method {
+        Method::BoucWen {
+            train,
+            test,
+            json,
+            report,
+            train_samples,
+            particles,
+            iterations,
+            seed,
+            refine_iterations,
+        } => {
+            let train = bouc_wen::Record::read(&train)?;
+            let tests = read_all(&test, bouc_wen::Record::read)?;
+            let mut settings = bouc_wen::FitSettings {
+                train_samples,
+                ..bouc_wen::FitSettings::default()
+            };
+            settings.pso.particles = particles;
+            settings.pso.iterations = iterations;
+            settings.pso.seed = seed;
+            settings.refine.max_iterations = refine_iterations;
+            let bar = progress(iterations, "PSO");
+            let fit = bouc_wen::fit(&train, &settings, |i, _| bar.set_position(i as u64))?;
+            bar.finish_and_clear();
+            eprintln!(
+                "PSO {}; refinement {}",
+                fit.global.summary(),
+                fit.refined.summary()
+            );
+            let (rep, sims) = bouc_wen::report(&train, &fit, &tests);
+            write_json(&json, &rep)?;
+            let p = &rep.params;
+            println!("{:<8}{:>14}{:>14}", "param", "identified", "true");
+            let t = &rep.true_params;
+            for (name, a, b) in [
+                ("mL", p.m_l, t.m_l),
+                ("cL", p.c_l, t.c_l),
+                ("kL", p.k_l, t.k_l),
+                ("alpha", p.alpha, t.alpha),
+                ("beta*", p.beta, t.beta),
+                ("gamma", p.gamma, t.gamma),
+                ("delta", p.delta, t.delta),
+            ] {
+                println!("{name:<8}{a:>14.6}{b:>14.6}");
+            }
+            println!("(* held fixed)  training MSE {:.4e} m²", rep.train_mse);
+            for r in &rep.tests {
+                println!("test {}: simulation RMSE {:.4e} m", r.file, r.rmse);
+            }
+            if let Some(dir) = report {
+                std::fs::create_dir_all(&dir)?;
+                for (t, y) in tests.iter().zip(&sims) {
+                    let path = dir.join(format!("bouc_wen_{}.svg", stem(&t.path)));
+                    bouc_wen::plot_test(&path, t, y, 1500)?;
+                    println!("wrote {}", path.display());
+                }
+            }
+            Ok(())
+        }
+    }
+}

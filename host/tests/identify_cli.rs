@@ -1,0 +1,118 @@
+//! `plantlab identify …`: JSON contract, plots, and exit code 2 on bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn plantlab(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_plantlab"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn data(rel: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data")
+        .join(rel)
+        .display()
+        .to_string()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("plantlab-idcli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn bouc_wen_writes_params_tests_and_plots() {
+    let dir = temp_dir("bw");
+    let json = dir.join("bw.json");
+    let (code, stdout, err) = plantlab(&[
+        "identify",
+        "bouc-wen",
+        "--train",
+        &data("bouc_wen/bw_train_hoekstra_multisine.csv"),
+        "--test",
+        &data("bouc_wen/bw_test_multisine.csv"),
+        "--json",
+        json.to_str().unwrap(),
+        "--report",
+        dir.to_str().unwrap(),
+        "--train-samples",
+        "256",
+        "--particles",
+        "4",
+        "--iterations",
+        "2",
+        "--refine-iterations",
+        "20",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    // A two-iteration search cannot meet its stopping rule, and says so.
+    assert!(
+        err.contains("PSO did not converge within 12 evaluations"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    for key in ["mL", "cL", "kL", "alpha", "beta", "gamma", "delta"] {
+        assert!(v["params"][key].as_f64().is_some(), "{key}: {v}");
+    }
+    let test = &v["tests"][0];
+    assert!(test["file"]
+        .as_str()
+        .unwrap()
+        .ends_with("bw_test_multisine.csv"));
+    assert!(test["rmse"].as_f64().unwrap() > 0.0);
+    assert!(dir.join("bouc_wen_bw_test_multisine.svg").exists());
+    assert!(stdout.contains("simulation RMSE"), "{stdout}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn bad_data_file_is_exit_2_naming_file_and_line() {
+    let dir = temp_dir("bad");
+    let bad = dir.join("bad.csv");
+    let mut text = String::from("u,y\n");
+    for i in 0..100 {
+        text += &format!("{i},{}\n", if i == 7 { "inf" } else { "0" });
+    }
+    std::fs::write(&bad, text).unwrap();
+    let json = dir.join("out.json");
+    let (code, _, err) = plantlab(&[
+        "identify",
+        "bouc-wen",
+        "--train",
+        bad.to_str().unwrap(),
+        "--test",
+        &data("bouc_wen/bw_test_multisine.csv"),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("bad.csv:9:3: `inf` is not a finite number"),
+        "{err}"
+    );
+    assert!(!json.exists(), "nothing written on bad input");
+    let (code, _, err) = plantlab(&[
+        "identify",
+        "bouc-wen",
+        "--train",
+        &data("bouc_wen/bw_test_multisine.csv"),
+        "--test",
+        &data("bouc_wen/bw_test_multisine.csv"),
+        "--json",
+        json.to_str().unwrap(),
+        "--particles",
+        "1",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("setting `particles` = 1"), "{err}");
+    let _ = std::fs::remove_dir_all(dir);
+}
