@@ -91,6 +91,7 @@ fn is_bad_input(e: &anyhow::Error) -> bool {
             Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
         ) || c.is::<TableError>()
             || c.is::<identify::search_space::OptimiseError>()
+            || c.is::<identify::emps::EmpsError>()
     })
 }
 

@@ -116,3 +116,35 @@ fn bad_data_file_is_exit_2_naming_file_and_line() {
     assert!(err.contains("setting `particles` = 1"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn emps_writes_params_and_relative_errors() {
+    let dir = temp_dir("emps");
+    let json = dir.join("emps.json");
+    let (code, stdout, err) = plantlab(&[
+        "identify",
+        "emps",
+        "--train",
+        &data("emps/DATA_EMPS.csv"),
+        "--test",
+        &data("emps/DATA_EMPS_PULSES.csv"),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let m = v["params"]["M"].as_f64().unwrap();
+    assert!((m - 95.11).abs() < 0.02 * 95.11, "{v}");
+    for key in ["Fv", "Fc", "offset"] {
+        assert!(v["params"][key].as_f64().is_some(), "{key}");
+    }
+    let t = &v["tests"][0];
+    assert!(t["file"]
+        .as_str()
+        .unwrap()
+        .ends_with("DATA_EMPS_PULSES.csv"));
+    assert!(t["position_relerr_pct"].as_f64().unwrap() < 0.0080);
+    assert!(t["force_relerr_pct"].as_f64().unwrap() < 8.94);
+    assert!(stdout.contains("dev %"), "{stdout}");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1,6 +1,6 @@
 //! `plantlab identify …`: the identification subcommands (arguments, progress, JSON and plots).
 
-use super::bouc_wen;
+use super::{bouc_wen, emps};
 use crate::table::TableError;
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -42,6 +42,51 @@ pub enum Method {
         #[arg(long, default_value_t = 2000)]
         refine_iterations: u64,
     },
+    /// EMPS benchmark: IDIM least squares of M, Fv, Fc and offset on the training record, then
+    /// the closed loop simulated from `qg` (and `pulses_N`) on each test record; relative errors
+    /// of position and force as the benchmark defines them (100·‖y − ŷ‖/‖y‖ %).
+    Emps {
+        /// Training CSV (`t, qm, qg, vir, force_N(gtau*vir)`).
+        #[arg(long)]
+        train: PathBuf,
+        /// Test CSV (same columns, optional `pulses_N`); repeat for several.
+        #[arg(long, required = true)]
+        test: Vec<PathBuf>,
+        /// Where to write the JSON report (`params` {M, Fv, Fc, offset}, `tests`).
+        #[arg(long)]
+        json: PathBuf,
+    },
+}
+
+/// Print the EMPS report as a table.
+fn print_emps(rep: &emps::Report) {
+    let (p, r, d) = (&rep.params, &rep.reference, &rep.deviation_pct);
+    println!(
+        "{:<8}{:>14}{:>14}{:>10}",
+        "param", "identified", "reference", "dev %"
+    );
+    for (name, a, b, c) in [
+        ("M", p.m, r.m, d.m),
+        ("Fv", p.fv, r.fv, d.fv),
+        ("Fc", p.fc, r.fc, d.fc),
+        ("offset", p.offset, r.offset, d.offset),
+    ] {
+        println!("{name:<8}{a:>14.4}{b:>14.4}{c:>10.3}");
+    }
+    println!(
+        "train {}: position {:.5} %, force {:.3} %",
+        rep.train_file, rep.train.position_pct, rep.train.force_pct
+    );
+    for t in &rep.tests {
+        println!(
+            "test {}: position {:.5} % (reference params {:.5} %), force {:.3} % ({:.3} %)",
+            t.file,
+            t.position_relerr_pct,
+            t.reference_position_relerr_pct,
+            t.force_relerr_pct,
+            t.reference_force_relerr_pct
+        );
+    }
 }
 
 /// A progress bar over `len` steps: drawn on a terminal, hidden when stderr is piped.
@@ -135,6 +180,14 @@ pub fn run(method: Method) -> anyhow::Result<()> {
                     println!("wrote {}", path.display());
                 }
             }
+            Ok(())
+        }
+        Method::Emps { train, test, json } => {
+            let train = emps::Record::read(&train)?;
+            let tests = read_all(&test, emps::Record::read)?;
+            let rep = emps::identify(&train, &tests)?;
+            write_json(&json, &rep)?;
+            print_emps(&rep);
             Ok(())
         }
     }

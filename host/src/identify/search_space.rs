@@ -81,6 +81,14 @@ impl Bounds {
         self.lo.len()
     }
 
+    /// The point at unit-cube coordinates `t` (`0` is `lo`, `1` is `hi`), clamped into the box.
+    pub fn from_unit(&self, t: &[f64]) -> Vec<f64> {
+        t.iter()
+            .zip(self.lo.iter().zip(&self.hi))
+            .map(|(&ti, (&lo, &hi))| lo + ti.clamp(0.0, 1.0) * (hi - lo))
+            .collect()
+    }
+
     /// Clamp `x` into the box, in place.
     pub fn clamp(&self, x: &mut [f64]) {
         for ((xi, &lo), &hi) in x.iter_mut().zip(&self.lo).zip(&self.hi) {

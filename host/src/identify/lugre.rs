@@ -1,0 +1,193 @@
+//! LuGre friction (seed 2) and the identification of its parameters: static ones (Fc, Fs, ωs, σ2)
+//! from constant-velocity torque samples, dynamic ones (σ0, σ1) from a pre-sliding response.
+//!
+//! `g(ω) = Fc + (Fs − Fc)·exp(−(ω/ωs)²)`, `z' = ω − σ0·|ω|·z/g(ω)`,
+//! `τ_f = σ0·z + σ1·z' + σ2·ω`; at constant velocity `τ_ss(ω) = g(ω)·sign(ω) + σ2·ω`.
+//!
+//! Seed 2 gives no measured records, only its identified values. The identification problems
+//! here are the seed's experiments on a joint whose friction is the seed's CFA column, with
+//! seeded Gaussian measurement noise: the static samples at 40 velocities over ±0.5 rad/s, the
+//! pre-sliding record a constant torque below breakaway on a joint of inertia 1e-3 kg·m².
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+
+/// LuGre parameters (rotary joint).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LuGre {
+    /// Coulomb level Fc, N·m (N on a linear axis).
+    pub fc: f64,
+    /// Static (breakaway) level Fs, N·m.
+    pub fs: f64,
+    /// Stribeck velocity ωs, rad/s.
+    pub ws: f64,
+    /// Bristle stiffness σ0, N·m/rad.
+    pub sigma0: f64,
+    /// Bristle damping σ1, N·m·s/rad.
+    pub sigma1: f64,
+    /// Viscous coefficient σ2, N·m·s/rad.
+    pub sigma2: f64,
+}
+
+impl LuGre {
+    /// The seed's CFA-identified joint friction.
+    pub const SEED2_CFA: LuGre = LuGre {
+        fc: 0.073,
+        fs: 0.08,
+        ws: 0.005,
+        sigma0: 3.13,
+        sigma1: 0.651,
+        sigma2: 0.22,
+    };
+
+    /// The Stribeck level `g(ω)`.
+    pub fn stribeck(&self, w: f64) -> f64 {
+        let r = w / self.ws;
+        self.fc + (self.fs - self.fc) * (-r * r).exp()
+    }
+
+    /// Steady-state friction at constant velocity `w` (rad/s).
+    pub fn steady_state(&self, w: f64) -> f64 {
+        let s = if w > 0.0 {
+            1.0
+        } else if w < 0.0 {
+            -1.0
+        } else {
+            0.0
+        };
+        self.stribeck(w) * s + self.sigma2 * w
+    }
+
+    /// One step of `h` seconds at velocity `w`: the friction force and the next bristle state.
+    /// The bristle update is implicit in its decay term, so it is stable for any σ0·h.
+    pub fn step(&self, z: f64, w: f64, h: f64) -> (f64, f64) {
+        let decay = self.sigma0 * w.abs() / self.stribeck(w).max(f64::MIN_POSITIVE);
+        let z_next = (z + h * w) / (1.0 + h * decay);
+        let dz = (z_next - z) / h;
+        (
+            self.sigma0 * z_next + self.sigma1 * dz + self.sigma2 * w,
+            z_next,
+        )
+    }
+}
+
+/// Constant-velocity friction samples: `(ω rad/s, τ N·m)`.
+pub fn static_samples(truth: &LuGre, noise_nm: f64, seed: u64) -> Vec<(f64, f64)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, noise_nm.max(0.0)).unwrap_or_else(|_| unreachable!());
+    (0..40)
+        .map(|i| {
+            // Log-spaced magnitudes from 1e-4 to 0.5 rad/s, both directions.
+            let mag = 1e-4 * (5e3f64).powf((i / 2) as f64 / 19.0);
+            let w = if i % 2 == 0 { mag } else { -mag };
+            (w, truth.steady_state(w) + noise.sample(&mut rng))
+        })
+        .collect()
+}
+
+/// Sum of squared torque errors of the Stribeck curve `[Fc, Fs, ωs, σ2]` on `samples`.
+pub fn static_cost(x: &[f64], samples: &[(f64, f64)]) -> f64 {
+    let l = LuGre {
+        fc: x[0],
+        fs: x[1],
+        ws: x[2],
+        sigma2: x[3],
+        ..LuGre::SEED2_CFA
+    };
+    samples
+        .iter()
+        .map(|&(w, t)| (t - l.steady_state(w)).powi(2))
+        .sum()
+}
+
+/// The pre-sliding experiment: a joint of inertia [`PRESLIDING_INERTIA`] at rest, a constant
+/// torque of [`PRESLIDING_TORQUE_NM`] (below breakaway) from t = 0.
+pub const PRESLIDING_INERTIA: f64 = 1e-3;
+/// Applied torque, N·m.
+pub const PRESLIDING_TORQUE_NM: f64 = 0.04;
+/// Record length, s, and sample period, s.
+const PRESLIDING_T_S: f64 = 0.5;
+const PRESLIDING_DT_S: f64 = 1e-4;
+
+/// Joint angle (rad) every 1 ms of the pre-sliding experiment with friction `l`.
+pub fn presliding_response(l: &LuGre) -> Vec<f64> {
+    let steps = (PRESLIDING_T_S / PRESLIDING_DT_S) as usize;
+    let (mut theta, mut w, mut z) = (0.0, 0.0, 0.0);
+    let mut out = Vec::with_capacity(steps / 10);
+    for k in 0..steps {
+        if k % 10 == 0 {
+            out.push(theta);
+        }
+        let (f, z_next) = l.step(z, w, PRESLIDING_DT_S);
+        z = z_next;
+        w += PRESLIDING_DT_S * (PRESLIDING_TORQUE_NM - f) / PRESLIDING_INERTIA;
+        theta += PRESLIDING_DT_S * w;
+    }
+    out
+}
+
+/// The measured pre-sliding record: `truth`'s response with Gaussian noise of `noise_rad`.
+pub fn presliding_samples(truth: &LuGre, noise_rad: f64, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, noise_rad.max(0.0)).unwrap_or_else(|_| unreachable!());
+    presliding_response(truth)
+        .into_iter()
+        .map(|t| t + noise.sample(&mut rng))
+        .collect()
+}
+
+/// Sum of squared angle errors of `[σ0, σ1]` (the static part from `static_part`) on `measured`.
+pub fn dynamic_cost(x: &[f64], static_part: &LuGre, measured: &[f64]) -> f64 {
+    let l = LuGre {
+        sigma0: x[0],
+        sigma1: x[1],
+        ..*static_part
+    };
+    presliding_response(&l)
+        .iter()
+        .zip(measured)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steady_state_is_the_stribeck_curve() {
+        let l = LuGre::SEED2_CFA;
+        assert!((l.steady_state(1e-6) - l.fs).abs() < 1e-6);
+        assert!((l.steady_state(-0.5) + l.fc + 0.5 * l.sigma2).abs() < 1e-12);
+        // Sliding at constant velocity, the dynamic model settles on the steady-state curve.
+        let (mut z, mut f) = (0.0, 0.0);
+        // 50 s: twenty bristle time constants g/(σ0·|ω|) = 2.6 s.
+        for _ in 0..500_000 {
+            (f, z) = l.step(z, 0.01, 1e-4);
+        }
+        assert!((f - l.steady_state(0.01)).abs() < 1e-9, "{f}");
+    }
+
+    #[test]
+    fn presliding_settles_at_torque_over_stiffness() {
+        let theta = presliding_response(&LuGre::SEED2_CFA);
+        let end = *theta.last().unwrap();
+        let expected = PRESLIDING_TORQUE_NM / LuGre::SEED2_CFA.sigma0;
+        // Still creeping towards it at 0.5 s (the bristles relax while the joint drifts).
+        assert!(
+            (end - expected).abs() < 0.1 * expected,
+            "{end} vs {expected}"
+        );
+    }
+
+    #[test]
+    fn costs_vanish_at_the_truth() {
+        let l = LuGre::SEED2_CFA;
+        let s = static_samples(&l, 0.0, 1);
+        assert!(static_cost(&[l.fc, l.fs, l.ws, l.sigma2], &s) < 1e-24);
+        let m = presliding_samples(&l, 0.0, 1);
+        assert!(dynamic_cost(&[l.sigma0, l.sigma1], &l, &m) < 1e-24);
+    }
+}
