@@ -9,6 +9,10 @@
 //! seeded Gaussian measurement noise: the static samples at 40 velocities over ±0.5 rad/s, the
 //! pre-sliding record a constant torque below breakaway on a joint of inertia 1e-3 kg·m².
 
+use super::cfa::Cfa;
+use super::gso::Gso;
+use super::pso::Pso;
+use super::search_space::{Bounds, OptimiseError, Optimum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -152,6 +156,145 @@ pub fn dynamic_cost(x: &[f64], static_part: &LuGre, measured: &[f64]) -> f64 {
         .sum()
 }
 
+/// Noise of the static torque samples, N·m, and of the pre-sliding angle, rad.
+pub const STATIC_NOISE_NM: f64 = 1e-3;
+/// Noise of the pre-sliding angle, rad.
+pub const PRESLIDING_NOISE_RAD: f64 = 1e-5;
+
+/// Search box of the static parameters `[Fc, Fs, ωs, σ2]`.
+pub fn static_bounds() -> Bounds {
+    Bounds::new([
+        ("Fc", 0.01, 0.2),
+        ("Fs", 0.01, 0.3),
+        ("ws", 1e-4, 0.05),
+        ("sigma2", 0.0, 1.0),
+    ])
+    .unwrap_or_else(|_| unreachable!("constant bounds are valid"))
+}
+
+/// Search box of the dynamic parameters `[σ0, σ1]`.
+pub fn dynamic_bounds() -> Bounds {
+    Bounds::new([("sigma0", 0.1, 20.0), ("sigma1", 0.0, 5.0)])
+        .unwrap_or_else(|_| unreachable!("constant bounds are valid"))
+}
+
+/// The optimisers compared on the seed-2 problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Optimiser {
+    /// Cuttlefish Algorithm.
+    Cfa,
+    /// Glowworm Swarm Optimization.
+    Gso,
+    /// Particle swarm (seed 1's), for reference.
+    Pso,
+}
+
+impl Optimiser {
+    /// All three, in table order.
+    pub const ALL: [Optimiser; 3] = [Optimiser::Cfa, Optimiser::Gso, Optimiser::Pso];
+
+    /// Short name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Optimiser::Cfa => "CFA",
+            Optimiser::Gso => "GSO",
+            Optimiser::Pso => "PSO",
+        }
+    }
+
+    /// Minimise `cost` over `bounds` with about `evaluations` evaluations.
+    pub fn minimise<F>(
+        self,
+        bounds: &Bounds,
+        cost: &F,
+        evaluations: usize,
+        seed: u64,
+    ) -> Result<Optimum, OptimiseError>
+    where
+        F: Fn(&[f64]) -> f64 + Sync,
+    {
+        match self {
+            Optimiser::Cfa => Cfa {
+                iterations: (evaluations / 40).max(2) - 1,
+                seed,
+                ..Cfa::default()
+            }
+            .minimise(bounds, cost),
+            Optimiser::Gso => Gso {
+                iterations: (evaluations / 50).max(2) - 1,
+                seed,
+                ..Gso::default()
+            }
+            .minimise(bounds, cost),
+            Optimiser::Pso => Pso {
+                iterations: (evaluations / 40).max(2) - 1,
+                tolerance: 0.0,
+                seed,
+                ..Pso::default()
+            }
+            .minimise(bounds, cost),
+        }
+    }
+}
+
+/// One optimiser's identification of both stages.
+#[derive(Debug, Clone)]
+pub struct Seed2Run {
+    /// Which optimiser.
+    pub optimiser: Optimiser,
+    /// The identified friction.
+    pub params: LuGre,
+    /// Static stage (`[Fc, Fs, ωs, σ2]`, cost N²·m²).
+    pub static_stage: Optimum,
+    /// Dynamic stage (`[σ0, σ1]`, cost rad²).
+    pub dynamic_stage: Optimum,
+}
+
+/// Identify the seed-2 joint friction with each optimiser at about `evaluations` evaluations per
+/// stage: static parameters from the constant-velocity samples, then σ0, σ1 from the
+/// pre-sliding record with that optimiser's static part.
+pub fn identify_seed2(evaluations: usize, seed: u64) -> Result<Vec<Seed2Run>, OptimiseError> {
+    let truth = LuGre::SEED2_CFA;
+    let samples = static_samples(&truth, STATIC_NOISE_NM, seed);
+    let measured = presliding_samples(&truth, PRESLIDING_NOISE_RAD, seed + 1);
+    Optimiser::ALL
+        .iter()
+        .map(|&optimiser| {
+            let static_cost = |x: &[f64]| static_cost(x, &samples);
+            let s = optimiser.minimise(&static_bounds(), &static_cost, evaluations, seed)?;
+            let static_part = LuGre {
+                fc: s.x[0],
+                fs: s.x[1],
+                ws: s.x[2],
+                sigma2: s.x[3],
+                ..truth
+            };
+            let dyn_cost = |x: &[f64]| dynamic_cost(x, &static_part, &measured);
+            let d = optimiser.minimise(&dynamic_bounds(), &dyn_cost, evaluations, seed)?;
+            Ok(Seed2Run {
+                optimiser,
+                params: LuGre {
+                    sigma0: d.x[0],
+                    sigma1: d.x[1],
+                    ..static_part
+                },
+                static_stage: s,
+                dynamic_stage: d,
+            })
+        })
+        .collect()
+}
+
+/// The best cost an optimiser had reached after `evaluations` (its trace's last entry at or
+/// before that count; +∞ before the first).
+pub fn cost_at(trace: &[(usize, f64)], evaluations: usize) -> f64 {
+    trace
+        .iter()
+        .take_while(|(e, _)| *e <= evaluations)
+        .last()
+        .map_or(f64::INFINITY, |t| t.1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -180,6 +323,14 @@ mod tests {
             (end - expected).abs() < 0.1 * expected,
             "{end} vs {expected}"
         );
+    }
+
+    #[test]
+    fn cost_at_reads_the_trace_as_a_staircase() {
+        let trace = [(40, 3.0), (80, 2.0), (120, 1.0)];
+        assert_eq!(cost_at(&trace, 10), f64::INFINITY);
+        assert_eq!(cost_at(&trace, 100), 2.0);
+        assert_eq!(cost_at(&trace, 1000), 1.0);
     }
 
     #[test]

@@ -6,11 +6,14 @@
 //! - [`bouc_wen`]: the Bouc–Wen benchmark's model, simulator and grey-box fit.
 //! - [`emps`]: the EMPS benchmark's closed loop and friction identification.
 //! - [`lugre`]: LuGre friction and its seed-2 identification problems.
+//! - [`cfa`], [`gso`]: Cuttlefish and Glowworm swarm optimisers (seed 2).
 //! - [`cli`]: the `plantlab identify` subcommands.
 
 pub mod bouc_wen;
+pub mod cfa;
 pub mod cli;
 pub mod emps;
+pub mod gso;
 pub mod lugre;
 pub mod pso;
 pub mod refine;

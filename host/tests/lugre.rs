@@ -1,0 +1,39 @@
+//! Seed 2: LuGre static and dynamic identification by CFA, GSO and PSO.
+
+use plantlab_host::identify::lugre::{self, LuGre, Optimiser};
+
+#[test]
+fn every_optimiser_recovers_the_seed_friction() {
+    let runs = lugre::identify_seed2(2000, 1).unwrap();
+    let t = LuGre::SEED2_CFA;
+    for r in &runs {
+        let p = r.params;
+        // GSO moves in fixed small steps and is far from done at 2000 evaluations (measured:
+        // Fc −18 %, σ0 −12 %); CFA and PSO are within 0.5 % there.
+        let tol = if r.optimiser == Optimiser::Gso {
+            0.3
+        } else {
+            0.03
+        };
+        for (name, got, want) in [
+            ("Fc", p.fc, t.fc),
+            ("Fs", p.fs, t.fs),
+            ("sigma2", p.sigma2, t.sigma2),
+            ("sigma0", p.sigma0, t.sigma0),
+        ] {
+            assert!(
+                ((got - want) / want).abs() < tol,
+                "{:?} {name}: {got} vs {want}",
+                r.optimiser
+            );
+        }
+        assert!(r.static_stage.evaluations <= 2000 && r.dynamic_stage.evaluations <= 2000);
+    }
+    // The seed's comparison: at equal evaluations CFA reaches the lower cost.
+    let cost = |o: Optimiser| {
+        let r = runs.iter().find(|r| r.optimiser == o).unwrap();
+        (r.static_stage.cost, r.dynamic_stage.cost)
+    };
+    let (cfa, gso) = (cost(Optimiser::Cfa), cost(Optimiser::Gso));
+    assert!(cfa.0 < gso.0 && cfa.1 < gso.1, "CFA {cfa:?} vs GSO {gso:?}");
+}
