@@ -46,6 +46,10 @@ impl Figure {
 /// Benchmark settings.
 #[derive(Debug, Clone)]
 pub struct BenchOptions {
+    /// PSO iterations of the Bouc–Wen identification figure (40 particles, 8192 samples).
+    pub identify_iterations: usize,
+    /// Iterations of the Rust-vs-numpy comparison run (both sides, same random stream).
+    pub numpy_iterations: usize,
     /// Lockstep periods of the in-process throughput run.
     pub inproc_steps: usize,
     /// Lockstep periods of the QEMU run (and round trips of the echo run).
@@ -57,6 +61,8 @@ pub struct BenchOptions {
 impl Default for BenchOptions {
     fn default() -> Self {
         Self {
+            identify_iterations: 200,
+            numpy_iterations: 1,
             inproc_steps: 1_000_000,
             qemu_steps: 1_000,
             no_qemu: false,
@@ -189,6 +195,12 @@ pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Res
         "ns (median, in-process law step)",
     ));
 
+    if opts.identify_iterations == 0 {
+        note("identification figures skipped (--identify-iterations 0)");
+    } else {
+        figures.append(&mut identify_figures(opts, &mut note)?);
+    }
+
     if opts.no_qemu {
         note("QEMU figures skipped (--no-qemu)");
         return Ok(figures);
@@ -239,4 +251,139 @@ fn qemu_figures(
         Figure::new("mcu_flash_bytes", size.flash as f64, "bytes"),
         Figure::new("mcu_static_ram_bytes", size.static_ram as f64, "bytes"),
     ])
+}
+
+/// SplitMix64: a random stream simple enough to draw identically in the numpy peer, so both
+/// sides run the same search.
+pub struct SplitMix64(pub u64);
+
+impl rand::RngCore for SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn next_u32(&mut self) -> u32 {
+        (self.next_u64() >> 32) as u32
+    }
+
+    fn fill_bytes(&mut self, dest: &mut [u8]) {
+        for chunk in dest.chunks_mut(8) {
+            let v = self.next_u64().to_le_bytes();
+            chunk.copy_from_slice(&v[..chunk.len()]);
+        }
+    }
+
+    fn try_fill_bytes(&mut self, dest: &mut [u8]) -> Result<(), rand::Error> {
+        self.fill_bytes(dest);
+        Ok(())
+    }
+}
+
+/// The Bouc–Wen training record the identification figures use.
+fn bw_train_path() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data/bouc_wen/bw_train_hoekstra_multisine.csv")
+}
+
+/// Wall time and best cost of the Bouc–Wen PSO (40 particles, `iterations`, 8192 samples).
+fn bw_pso_run(
+    rec: &crate::identify::bouc_wen::Record,
+    iterations: usize,
+) -> anyhow::Result<(f64, f64, usize)> {
+    use crate::identify::bouc_wen::{default_bounds, BoucWen};
+    use crate::identify::pso::Pso;
+    let input = rec.excitation();
+    let measured = &rec.y[..8192.min(rec.y.len())];
+    let beta = BoucWen::TRUE.beta;
+    let cost = |x: &[f64]| BoucWen::from_fit(x, beta).mse(&input, measured);
+    let pso = Pso {
+        particles: 40,
+        iterations,
+        tolerance: 0.0,
+        ..Pso::default()
+    };
+    let start = Instant::now();
+    let o = pso.minimise_with(&default_bounds(), &cost, &mut SplitMix64(1), |_, _| {})?;
+    Ok((start.elapsed().as_secs_f64(), o.cost, o.evaluations))
+}
+
+/// The numpy peer's run: seconds, best cost, evaluations; or why it could not be measured.
+fn numpy_peer(iterations: usize) -> Result<(f64, f64, usize), String> {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/bw_pso_numpy.py");
+    let out = std::process::Command::new("python3")
+        .arg(&script)
+        .arg("--train")
+        .arg(bw_train_path())
+        .args(["--iterations", &iterations.to_string(), "--particles", "40"])
+        .output()
+        .map_err(|e| format!("cannot run python3: {e}"))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(format!(
+            "the numpy peer failed: {}",
+            err.lines().last().unwrap_or("no message")
+        ));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| format!("the numpy peer printed no result: {e}"))?;
+    match (
+        v["seconds"].as_f64(),
+        v["cost"].as_f64(),
+        v["evaluations"].as_u64(),
+    ) {
+        (Some(s), Some(c), Some(e)) => Ok((s, c, e as usize)),
+        _ => Err(format!("the numpy peer's result lacks fields: {v}")),
+    }
+}
+
+/// `identify_bw_pso_s` and `identify_bw_pso_speedup_vs_numpy`.
+fn identify_figures(
+    opts: &BenchOptions,
+    note: &mut impl FnMut(&str),
+) -> anyhow::Result<Vec<Figure>> {
+    let rec = crate::identify::bouc_wen::Record::read(&bw_train_path())?;
+    note(&format!(
+        "Bouc–Wen PSO, 40 particles × {} iterations, 8192 samples …",
+        opts.identify_iterations
+    ));
+    let (seconds, cost, evaluations) = bw_pso_run(&rec, opts.identify_iterations)?;
+    note(&format!(
+        "  {evaluations} evaluations, best MSE {cost:.4e} m²"
+    ));
+    let mut figures = vec![Figure::new(
+        "identify_bw_pso_s",
+        (seconds * 100.0).round() / 100.0,
+        &format!("s (40 × {} PSO, 8192 samples)", opts.identify_iterations),
+    )];
+    let k = opts.numpy_iterations;
+    if k == 0 {
+        note("identify_bw_pso_speedup_vs_numpy not measured: --numpy-iterations 0");
+        return Ok(figures);
+    }
+    note(&format!("numpy peer, 40 particles × {k} iterations …"));
+    match numpy_peer(k) {
+        Ok((py_s, py_cost, py_evals)) => {
+            let (rs_s, rs_cost, rs_evals) = bw_pso_run(&rec, k)?;
+            note(&format!(
+                "  numpy {py_s:.2} s, best MSE {py_cost:.6e}; Rust {rs_s:.2} s, best MSE {rs_cost:.6e}; {rs_evals} evaluations each"
+            ));
+            if py_evals != rs_evals || (py_cost - rs_cost).abs() > 1e-6 * rs_cost.abs() {
+                note("  numpy and Rust runs differ: speed-up not reported");
+            } else {
+                figures.push(Figure::new(
+                    "identify_bw_pso_speedup_vs_numpy",
+                    (py_s / rs_s * 10.0).round() / 10.0,
+                    &format!("x (equal search: {rs_evals} evaluations, equal best cost)"),
+                ));
+            }
+        }
+        Err(why) => note(&format!(
+            "identify_bw_pso_speedup_vs_numpy not measured: {why}"
+        )),
+    }
+    Ok(figures)
 }

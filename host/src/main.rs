@@ -64,6 +64,14 @@ enum Command {
         /// Lockstep periods of the QEMU run and round trips of the echo run.
         #[arg(long, default_value_t = 1_000)]
         qemu_steps: usize,
+        /// PSO iterations of the Bouc–Wen identification figure (40 particles, 8192 samples);
+        /// 0 skips the identification figures.
+        #[arg(long, default_value_t = 200)]
+        identify_iterations: usize,
+        /// Iterations of the same search run in Rust and in the numpy peer for the speed-up
+        /// (0: not measured).
+        #[arg(long, default_value_t = 1)]
+        numpy_iterations: usize,
     },
 }
 
@@ -126,8 +134,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             no_qemu,
             inproc_steps,
             qemu_steps,
+            identify_iterations,
+            numpy_iterations,
         } => {
             let opts = bench::BenchOptions {
+                identify_iterations,
+                numpy_iterations,
                 inproc_steps,
                 qemu_steps,
                 no_qemu,

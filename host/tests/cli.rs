@@ -41,7 +41,14 @@ fn unknown_command_is_bad_input() {
 
 #[test]
 fn bench_prints_one_figure_per_line() {
-    let (code, stdout, err) = plantlab(&["bench", "--no-qemu", "--inproc-steps", "2000"]);
+    let (code, stdout, err) = plantlab(&[
+        "bench",
+        "--no-qemu",
+        "--inproc-steps",
+        "2000",
+        "--identify-iterations",
+        "0",
+    ]);
     assert_eq!(code, 0, "{err}");
     for name in [
         "frame_sensor_bytes",

@@ -68,3 +68,33 @@ fn a_record_without_motion_is_refused() {
     assert!(e.contains("column `qg` is constant"), "{e}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn cuttlefish_output_error_fit_and_what_lugre_adds() {
+    let train = Record::read(&data("DATA_EMPS.csv")).unwrap();
+    let test = Record::read(&data("DATA_EMPS_PULSES.csv")).unwrap();
+    let start = emps::idim_ls(&train, emps::IDIM_HALF_WINDOW).unwrap();
+    // A short search (the CLI's default is 2000 evaluations per fit).
+    let f = emps::output_error_fits(&train, &[test], &start, 400, 1).unwrap();
+    let cv = f.coulomb_viscous;
+    for (name, got, want) in [
+        ("M", cv.m, REFERENCE.m),
+        ("Fv", cv.fv, REFERENCE.fv),
+        ("Fc", cv.fc, REFERENCE.fc),
+    ] {
+        assert!(
+            ((got - want) / want).abs() < 0.05,
+            "{name}: {got} vs {want}"
+        );
+    }
+    let (cv_test, lugre_test) = (f.coulomb_viscous_tests[0], f.lugre_tests[0]);
+    assert!(
+        cv_test.force_pct < 8.94 && cv_test.position_pct < 0.0080,
+        "{cv_test:?}"
+    );
+    // LuGre's bristle compliance smooths the force at velocity reversals: lower force error.
+    assert!(
+        lugre_test.force_pct < cv_test.force_pct,
+        "{lugre_test:?} vs {cv_test:?}"
+    );
+}

@@ -130,6 +130,8 @@ fn emps_writes_params_and_relative_errors() {
         &data("emps/DATA_EMPS_PULSES.csv"),
         "--json",
         json.to_str().unwrap(),
+        "--oe-evaluations",
+        "0",
     ]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();

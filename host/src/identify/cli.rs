@@ -1,6 +1,6 @@
 //! `plantlab identify …`: the identification subcommands (arguments, progress, JSON and plots).
 
-use super::{bouc_wen, emps};
+use super::{bouc_wen, emps, lugre};
 use crate::table::TableError;
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -55,7 +55,41 @@ pub enum Method {
         /// Where to write the JSON report (`params` {M, Fv, Fc, offset}, `tests`).
         #[arg(long)]
         json: PathBuf,
+        /// Cost evaluations of each Cuttlefish output-error fit on the closed-loop simulation
+        /// (Coulomb + viscous, then LuGre on top); 0 skips them.
+        #[arg(long, default_value_t = 2000)]
+        oe_evaluations: usize,
     },
+    /// Seed-2 LuGre joint friction: static parameters (Fc, Fs, ωs, σ2) from 40 constant-velocity
+    /// torque samples, then σ0, σ1 from a pre-sliding response (constant torque below
+    /// breakaway), each stage by CFA, GSO and PSO at the same evaluation budget. The samples are
+    /// the seed's joint (its CFA values) with seeded noise (1e-3 N·m, 1e-5 rad). Prints the
+    /// identified parameters and the best cost reached against evaluations.
+    Lugre {
+        /// Cost evaluations per optimiser and stage.
+        #[arg(long, default_value_t = 4000)]
+        evaluations: usize,
+        /// Seed of the noise and of the optimisers.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Write the parameters and traces as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Folder for the cost-vs-evaluations SVG (`lugre_comparison.svg`).
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
+}
+
+/// One optimiser's result in the LuGre JSON.
+#[derive(serde::Serialize)]
+struct LugreRunJson<'a> {
+    optimiser: &'static str,
+    params: &'a lugre::LuGre,
+    static_cost: f64,
+    dynamic_cost: f64,
+    static_trace: &'a [(usize, f64)],
+    dynamic_trace: &'a [(usize, f64)],
 }
 
 /// Print the EMPS report as a table.
@@ -86,6 +120,29 @@ fn print_emps(rep: &emps::Report) {
             t.force_relerr_pct,
             t.reference_force_relerr_pct
         );
+    }
+    if let Some(oe) = &rep.output_error {
+        let c = &oe.coulomb_viscous;
+        println!(
+            "CFA output error, Coulomb + viscous: M {:.4}, Fv {:.4}, Fc {:.4}, offset {:.4}",
+            c.m, c.fv, c.fc, c.offset
+        );
+        let l = &oe.lugre;
+        println!(
+            "CFA output error, LuGre on top: Fs {:.4}, vs {:.5}, sigma0 {:.4e}, sigma1 {:.4}",
+            l.fs, l.ws, l.sigma0, l.sigma1
+        );
+        for ((t, cv), lg) in rep
+            .tests
+            .iter()
+            .zip(&oe.coulomb_viscous_tests)
+            .zip(&oe.lugre_tests)
+        {
+            println!(
+                "test {}: Coulomb + viscous position {:.5} %, force {:.3} %; LuGre position {:.5} %, force {:.3} %",
+                t.file, cv.position_pct, cv.force_pct, lg.position_pct, lg.force_pct
+            );
+        }
     }
 }
 
@@ -182,10 +239,49 @@ pub fn run(method: Method) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Method::Emps { train, test, json } => {
+        Method::Lugre {
+            evaluations,
+            seed,
+            json,
+            report,
+        } => {
+            let runs = lugre::identify_seed2(evaluations, seed)?;
+            print!("{}", lugre::comparison_table(&runs, evaluations));
+            if let Some(path) = json {
+                let rows: Vec<LugreRunJson> = runs
+                    .iter()
+                    .map(|r| LugreRunJson {
+                        optimiser: r.optimiser.name(),
+                        params: &r.params,
+                        static_cost: r.static_stage.cost,
+                        dynamic_cost: r.dynamic_stage.cost,
+                        static_trace: &r.static_stage.trace,
+                        dynamic_trace: &r.dynamic_stage.trace,
+                    })
+                    .collect();
+                write_json(&path, &rows)?;
+            }
+            if let Some(dir) = report {
+                std::fs::create_dir_all(&dir)?;
+                let path = dir.join("lugre_comparison.svg");
+                lugre::plot_comparison(&path, &runs)?;
+                println!("wrote {}", path.display());
+            }
+            Ok(())
+        }
+        Method::Emps {
+            train,
+            test,
+            json,
+            oe_evaluations,
+        } => {
             let train = emps::Record::read(&train)?;
             let tests = read_all(&test, emps::Record::read)?;
-            let rep = emps::identify(&train, &tests)?;
+            let mut rep = emps::identify(&train, &tests)?;
+            if oe_evaluations > 0 {
+                let fits = emps::output_error_fits(&train, &tests, &rep.params, oe_evaluations, 1)?;
+                rep.output_error = Some(fits);
+            }
             write_json(&json, &rep)?;
             print_emps(&rep);
             Ok(())

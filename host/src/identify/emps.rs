@@ -313,6 +313,8 @@ pub struct Report {
     pub train: RelativeErrors,
     /// One entry per test file.
     pub tests: Vec<TestResult>,
+    /// The output-error fits by CFA (absent when skipped).
+    pub output_error: Option<OutputErrorFits>,
 }
 
 /// Identify on `train` by IDIM-LS and score the closed-loop simulation on `tests`.
@@ -347,6 +349,89 @@ pub fn identify(train: &Record, tests: &[Record]) -> Result<Report, EmpsError> {
         train_file: train.path.display().to_string(),
         train: params.relative_errors(train, friction),
         tests,
+        output_error: None,
+    })
+}
+
+/// Output-error fits on the closed-loop simulation with the seed-2 Cuttlefish Algorithm.
+#[derive(Debug, Clone, Serialize)]
+pub struct OutputErrorFits {
+    /// Coulomb + viscous model fitted to the training force (the IDIM result ±20 % as the box).
+    pub coulomb_viscous: Emps,
+    /// Test-file errors of that model, one per test file.
+    pub coulomb_viscous_tests: Vec<RelativeErrors>,
+    /// LuGre on top of the fitted rigid body (Fs, vs, σ0, σ1 fitted; Fc, σ2 = Fv kept).
+    pub lugre: LuGre,
+    /// Test-file errors with LuGre friction.
+    pub lugre_tests: Vec<RelativeErrors>,
+    /// Evaluations each fit spent.
+    pub evaluations_per_fit: usize,
+}
+
+/// Fit the closed-loop simulation to the training file's force with CFA (`evaluations` per
+/// fit): first M, Fv, Fc, offset (Coulomb + viscous), then LuGre's Fs, vs, σ0, σ1 on top.
+pub fn output_error_fits(
+    train: &Record,
+    tests: &[Record],
+    start: &Emps,
+    evaluations: usize,
+    seed: u64,
+) -> Result<OutputErrorFits, super::search_space::OptimiseError> {
+    use super::cfa::Cfa;
+    use super::search_space::Bounds;
+    let cfa = Cfa {
+        iterations: (evaluations / 40).max(2) - 1,
+        seed,
+        ..Cfa::default()
+    };
+    let around = |name: &'static str, v: f64| (name, v - 0.2 * v.abs(), v + 0.2 * v.abs());
+    let rigid_bounds = Bounds::new([
+        around("M", start.m),
+        around("Fv", start.fv),
+        around("Fc", start.fc),
+        around("offset", start.offset),
+    ])?;
+    let rigid = |x: &[f64]| Emps {
+        m: x[0],
+        fv: x[1],
+        fc: x[2],
+        offset: x[3],
+    };
+    let force_cost = |e: &Emps, f: Friction| e.relative_errors(train, f).force_pct;
+    let o = cfa.minimise(&rigid_bounds, &|x: &[f64]| {
+        force_cost(&rigid(x), Friction::CoulombViscous)
+    })?;
+    let cv = rigid(&o.x);
+    let lugre_bounds = Bounds::new([
+        ("Fs", 0.5 * cv.fc, 3.0 * cv.fc),
+        ("vs", 1e-4, 0.05),
+        ("sigma0", 1e3, 1e7),
+        ("sigma1", 0.0, 2000.0),
+    ])?;
+    let lugre = |x: &[f64]| LuGre {
+        fc: cv.fc,
+        fs: x[0],
+        ws: x[1],
+        sigma0: x[2],
+        sigma1: x[3],
+        sigma2: cv.fv,
+    };
+    let o = cfa.minimise(&lugre_bounds, &|x: &[f64]| {
+        force_cost(&cv, Friction::LuGre(lugre(x)))
+    })?;
+    let l = lugre(&o.x);
+    Ok(OutputErrorFits {
+        coulomb_viscous: cv,
+        coulomb_viscous_tests: tests
+            .iter()
+            .map(|t| cv.relative_errors(t, Friction::CoulombViscous))
+            .collect(),
+        lugre: l,
+        lugre_tests: tests
+            .iter()
+            .map(|t| cv.relative_errors(t, Friction::LuGre(l)))
+            .collect(),
+        evaluations_per_fit: o.evaluations,
     })
 }
 

@@ -295,6 +295,113 @@ pub fn cost_at(trace: &[(usize, f64)], evaluations: usize) -> f64 {
         .map_or(f64::INFINITY, |t| t.1)
 }
 
+/// Evaluation counts at which the comparison table reads each optimiser's best cost.
+pub fn checkpoints(evaluations: usize) -> Vec<usize> {
+    [100, 200, 500, 1000, 2000, 5000, 10_000, 20_000, 50_000]
+        .into_iter()
+        .filter(|&e| e < evaluations)
+        .chain(std::iter::once(evaluations))
+        .collect()
+}
+
+/// Reads one parameter of a [`LuGre`].
+type ParamOf = fn(&LuGre) -> f64;
+
+/// The comparison as text: identified parameters against the seed's, then the best cost of each
+/// optimiser and stage after each checkpoint.
+pub fn comparison_table(runs: &[Seed2Run], evaluations: usize) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let t = LuGre::SEED2_CFA;
+    let _ = writeln!(
+        out,
+        "{:<8}{:>12}{}",
+        "param",
+        "seed (CFA)",
+        runs.iter()
+            .map(|r| format!("{:>12}", r.optimiser.name()))
+            .collect::<String>()
+    );
+    let fields: [(&str, ParamOf); 6] = [
+        ("Fc", |l| l.fc),
+        ("Fs", |l| l.fs),
+        ("ws", |l| l.ws),
+        ("sigma2", |l| l.sigma2),
+        ("sigma0", |l| l.sigma0),
+        ("sigma1", |l| l.sigma1),
+    ];
+    for (name, get) in fields {
+        let _ = write!(out, "{name:<8}{:>12.5}", get(&t));
+        for r in runs {
+            let _ = write!(out, "{:>12.5}", get(&r.params));
+        }
+        let _ = writeln!(out);
+    }
+    let _ = writeln!(
+        out,
+        "\nbest cost after N evaluations (static: N²·m², dynamic: rad²)"
+    );
+    let _ = write!(out, "{:>8}", "N");
+    for r in runs {
+        let _ = write!(
+            out,
+            "{:>13}{:>13}",
+            format!("{} static", r.optimiser.name()),
+            format!("{} dynamic", r.optimiser.name())
+        );
+    }
+    let _ = writeln!(out);
+    for n in checkpoints(evaluations) {
+        let _ = write!(out, "{n:>8}");
+        for r in runs {
+            let _ = write!(
+                out,
+                "{:>13.4e}{:>13.4e}",
+                cost_at(&r.static_stage.trace, n),
+                cost_at(&r.dynamic_stage.trace, n)
+            );
+        }
+        let _ = writeln!(out);
+    }
+    out
+}
+
+/// Cost (log10) against evaluations for each optimiser, one panel per stage, as an SVG.
+pub fn plot_comparison(path: &std::path::Path, runs: &[Seed2Run]) -> anyhow::Result<()> {
+    use crate::plot::{write_svg, Curve, Panel, PALETTE};
+    let panel = |title: &str, stage: fn(&Seed2Run) -> &Optimum| Panel {
+        title: title.into(),
+        x_label: "cost evaluations".into(),
+        y_label: "log10(best cost)".into(),
+        curves: runs
+            .iter()
+            .enumerate()
+            .map(|(k, r)| Curve {
+                label: r.optimiser.name().into(),
+                color: PALETTE[1 + k % 3],
+                points: stage(r)
+                    .trace
+                    .iter()
+                    .map(|&(e, c)| (e as f64, c.max(1e-300).log10()))
+                    .collect(),
+            })
+            .collect(),
+    };
+    write_svg(
+        path,
+        "LuGre identification (seed 2): CFA vs GSO vs PSO",
+        &[
+            panel(
+                "static: Stribeck curve from constant-velocity torques",
+                |r| &r.static_stage,
+            ),
+            panel("dynamic: σ0, σ1 from the pre-sliding response", |r| {
+                &r.dynamic_stage
+            }),
+        ],
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
