@@ -12,7 +12,7 @@
 //! cell keeps its new point only when it is better (greedy), and the evaluations of an iteration
 //! run in parallel.
 
-use super::pso::{best_of, evaluate_all, stalled};
+use super::pso::UnitCubeSearch;
 use super::search_space::{check_setting, Bounds, OptimiseError, Optimum};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -69,21 +69,15 @@ impl Cfa {
         check_setting("iterations", self.iterations, self.iterations >= 1, "≥ 1")?;
         let dim = bounds.dim();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        let eval = |cells: &[Vec<f64>]| {
-            let points: Vec<Vec<f64>> = cells.iter().map(|t| bounds.from_unit(t)).collect();
-            evaluate_all(cost, &points)
-        };
+        let mut search = UnitCubeSearch::new(bounds, cost);
         let mut cells: Vec<Vec<f64>> = (0..self.population)
             .map(|_| (0..dim).map(|_| rng.gen::<f64>()).collect())
             .collect();
-        let mut costs = eval(&cells);
-        let mut evaluations = self.population;
-        let (i, c) = best_of(&costs);
-        let (mut best, mut best_cost) = (cells[i].clone(), c);
-        let mut trace = vec![(evaluations, best_cost)];
+        let mut costs = search.evaluate(&cells);
         let mut converged = false;
         let group = self.population / 4;
         for _ in 0..self.iterations {
+            let best = search.best().to_vec();
             let mean_best = best.iter().sum::<f64>() / dim as f64;
             let candidates: Vec<Vec<f64>> = cells
                 .iter()
@@ -104,32 +98,19 @@ impl Cfa {
                         .collect()
                 })
                 .collect();
-            let new_costs = eval(&candidates);
-            evaluations += self.population;
+            let new_costs = search.evaluate(&candidates);
             for (k, cand) in candidates.into_iter().enumerate() {
                 if new_costs[k] < costs[k] {
                     costs[k] = new_costs[k];
                     cells[k] = cand;
                 }
             }
-            let (i, c) = best_of(&costs);
-            if c < best_cost {
-                best_cost = c;
-                best.clone_from(&cells[i]);
-            }
-            trace.push((evaluations, best_cost));
-            if stalled(&trace, self.stall_iterations, self.tolerance) {
+            if search.stalled(self.stall_iterations, self.tolerance) {
                 converged = true;
                 break;
             }
         }
-        Ok(Optimum {
-            x: bounds.from_unit(&best),
-            cost: best_cost,
-            evaluations,
-            trace,
-            converged,
-        })
+        Ok(search.finish(converged))
     }
 }
 

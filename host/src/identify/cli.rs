@@ -2,9 +2,23 @@
 
 use super::{bouc_wen, emps, lugre};
 use crate::table::TableError;
-use clap::Subcommand;
+use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
+
+/// The data files and output of a benchmark fit.
+#[derive(Debug, Args)]
+pub struct Files {
+    /// Training CSV (the benchmark's columns, see the subcommand).
+    #[arg(long)]
+    pub train: PathBuf,
+    /// Test CSV (same columns); repeat for several.
+    #[arg(long, required = true)]
+    pub test: Vec<PathBuf>,
+    /// Where to write the JSON report (`params`, `tests`).
+    #[arg(long)]
+    pub json: PathBuf,
+}
 
 /// The identification methods run on data files.
 #[derive(Debug, Subcommand)]
@@ -13,16 +27,12 @@ pub enum Method {
     /// only βγ and βδ are identifiable) by PSO + Nelder–Mead on a training record, then the
     /// free-run simulation RMSE on each test record. A record whose first output is zero is
     /// simulated from rest, any other as a steady-state period.
+    ///
+    /// Columns `u` (N) and `y` (m), 750 Hz; JSON `tests` [{file, rmse}].
     BoucWen {
-        /// Training CSV with columns `u` (N) and `y` (m), 750 Hz.
-        #[arg(long)]
-        train: PathBuf,
-        /// Test CSV (same columns); repeat for several.
-        #[arg(long, required = true)]
-        test: Vec<PathBuf>,
-        /// Where to write the JSON report (`params`, `tests` [{file, rmse}]).
-        #[arg(long)]
-        json: PathBuf,
+        /// Training and test files, JSON output.
+        #[command(flatten)]
+        files: Files,
         /// Folder for measured-vs-model SVG plots, one per test file.
         #[arg(long)]
         report: Option<PathBuf>,
@@ -45,16 +55,13 @@ pub enum Method {
     /// EMPS benchmark: IDIM least squares of M, Fv, Fc and offset on the training record, then
     /// the closed loop simulated from `qg` (and `pulses_N`) on each test record; relative errors
     /// of position and force as the benchmark defines them (100·‖y − ŷ‖/‖y‖ %).
+    ///
+    /// Columns `t, qm, qg, vir, force_N(gtau*vir)` and optional `pulses_N`; JSON `params`
+    /// {M, Fv, Fc, offset}, `tests` [{file, position_relerr_pct, force_relerr_pct}].
     Emps {
-        /// Training CSV (`t, qm, qg, vir, force_N(gtau*vir)`).
-        #[arg(long)]
-        train: PathBuf,
-        /// Test CSV (same columns, optional `pulses_N`); repeat for several.
-        #[arg(long, required = true)]
-        test: Vec<PathBuf>,
-        /// Where to write the JSON report (`params` {M, Fv, Fc, offset}, `tests`).
-        #[arg(long)]
-        json: PathBuf,
+        /// Training and test files, JSON output.
+        #[command(flatten)]
+        files: Files,
         /// Cost evaluations of each Cuttlefish output-error fit on the closed-loop simulation
         /// (Coulomb + viscous, then LuGre on top); 0 skips them.
         #[arg(long, default_value_t = 2000)]
@@ -181,9 +188,7 @@ fn stem(path: &Path) -> String {
 pub fn run(method: Method) -> anyhow::Result<()> {
     match method {
         Method::BoucWen {
-            train,
-            test,
-            json,
+            files: Files { train, test, json },
             report,
             train_samples,
             particles,
@@ -270,9 +275,7 @@ pub fn run(method: Method) -> anyhow::Result<()> {
             Ok(())
         }
         Method::Emps {
-            train,
-            test,
-            json,
+            files: Files { train, test, json },
             oe_evaluations,
         } => {
             let train = emps::Record::read(&train)?;

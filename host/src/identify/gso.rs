@@ -6,7 +6,7 @@
 //! `r_d ← min(r_s, max(0, r_d + β·(n_t − |N|)))`. Distances, steps and ranges are in
 //! unit-cube coordinates; a step never overshoots the neighbour (`min(s, distance)`).
 
-use super::pso::{best_of, evaluate_all, stalled};
+use super::pso::UnitCubeSearch;
 use super::search_space::{check_setting, Bounds, OptimiseError, Optimum};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -84,20 +84,13 @@ impl Gso {
         )?;
         let dim = bounds.dim();
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        let eval = |agents: &[Vec<f64>]| {
-            let points: Vec<Vec<f64>> = agents.iter().map(|t| bounds.from_unit(t)).collect();
-            evaluate_all(cost, &points)
-        };
+        let mut search = UnitCubeSearch::new(bounds, cost);
         let mut x: Vec<Vec<f64>> = (0..self.agents)
             .map(|_| (0..dim).map(|_| rng.gen::<f64>()).collect())
             .collect();
         let mut luciferin = vec![self.initial_luciferin; self.agents];
         let mut range = vec![self.sensor_range; self.agents];
-        let mut costs = eval(&x);
-        let mut evaluations = self.agents;
-        let (i, c) = best_of(&costs);
-        let (mut best, mut best_cost) = (x[i].clone(), c);
-        let mut trace = vec![(evaluations, best_cost)];
+        let mut costs = search.evaluate(&x);
         let mut converged = false;
         for _ in 0..self.iterations {
             for (l, &c) in luciferin.iter_mut().zip(&costs) {
@@ -130,26 +123,13 @@ impl Gso {
                 range[i] = (range[i] + change).clamp(0.0, self.sensor_range);
             }
             x = moved;
-            costs = eval(&x);
-            evaluations += self.agents;
-            let (i, c) = best_of(&costs);
-            if c < best_cost {
-                best_cost = c;
-                best.clone_from(&x[i]);
-            }
-            trace.push((evaluations, best_cost));
-            if stalled(&trace, self.stall_iterations, self.tolerance) {
+            costs = search.evaluate(&x);
+            if search.stalled(self.stall_iterations, self.tolerance) {
                 converged = true;
                 break;
             }
         }
-        Ok(Optimum {
-            x: bounds.from_unit(&best),
-            cost: best_cost,
-            evaluations,
-            trace,
-            converged,
-        })
+        Ok(search.finish(converged))
     }
 }
 

@@ -131,6 +131,66 @@ pub fn stalled(trace: &[(usize, f64)], window: usize, tolerance: f64) -> bool {
     then - now <= tolerance * then.abs()
 }
 
+/// A search in unit-cube coordinates of `bounds`: evaluates batches of points in parallel and
+/// keeps the best point and the cost-vs-evaluations trace (CFA and GSO share it).
+pub struct UnitCubeSearch<'a, F> {
+    bounds: &'a Bounds,
+    cost: &'a F,
+    best: Vec<f64>,
+    best_cost: f64,
+    evaluations: usize,
+    trace: Vec<(usize, f64)>,
+}
+
+impl<'a, F: Fn(&[f64]) -> f64 + Sync> UnitCubeSearch<'a, F> {
+    /// A search that has evaluated nothing yet.
+    pub fn new(bounds: &'a Bounds, cost: &'a F) -> Self {
+        UnitCubeSearch {
+            bounds,
+            cost,
+            best: Vec::new(),
+            best_cost: f64::INFINITY,
+            evaluations: 0,
+            trace: Vec::new(),
+        }
+    }
+
+    /// Evaluate the unit-cube `points` (one iteration): their costs, in order.
+    pub fn evaluate(&mut self, points: &[Vec<f64>]) -> Vec<f64> {
+        let boxed: Vec<Vec<f64>> = points.iter().map(|t| self.bounds.from_unit(t)).collect();
+        let costs = evaluate_all(self.cost, &boxed);
+        self.evaluations += points.len();
+        let (i, c) = best_of(&costs);
+        if c < self.best_cost || self.best.is_empty() {
+            self.best_cost = c;
+            self.best.clone_from(&points[i]);
+        }
+        self.trace.push((self.evaluations, self.best_cost));
+        costs
+    }
+
+    /// The best unit-cube point so far.
+    pub fn best(&self) -> &[f64] {
+        &self.best
+    }
+
+    /// [`stalled`] on this search's trace.
+    pub fn stalled(&self, window: usize, tolerance: f64) -> bool {
+        stalled(&self.trace, window, tolerance)
+    }
+
+    /// The result, in the bounds' coordinates.
+    pub fn finish(self, converged: bool) -> Optimum {
+        Optimum {
+            x: self.bounds.from_unit(&self.best),
+            cost: self.best_cost,
+            evaluations: self.evaluations,
+            trace: self.trace,
+            converged,
+        }
+    }
+}
+
 impl Pso {
     fn validate(&self, bounds: &Bounds) -> Result<(), OptimiseError> {
         bounds.validate()?;
