@@ -78,6 +78,20 @@ pub enum TableError {
         /// Rows needed.
         need: usize,
     },
+    /// A column that must increase (time) does not.
+    #[error("{path}:{line}: column `{name}` does not increase ({value} after {previous})")]
+    NotIncreasing {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the offending row.
+        line: usize,
+        /// The column.
+        name: String,
+        /// Its value on that row.
+        value: f64,
+        /// Its value on the row before.
+        previous: f64,
+    },
     /// A column that must vary (an excitation) is constant.
     #[error("{path}: column `{name}` is constant ({value}): no excitation")]
     Constant {
@@ -291,6 +305,21 @@ impl Table {
         Ok(col)
     }
 
+    /// The column `name`, failing at the first row where it does not strictly increase.
+    pub fn increasing_column(&self, name: &str) -> Result<&[f64], TableError> {
+        let col = self.column(name)?;
+        if let Some(i) = col.windows(2).position(|w| w[1] <= w[0]) {
+            return Err(TableError::NotIncreasing {
+                path: self.path.clone(),
+                line: self.lines[i + 1],
+                name: name.to_owned(),
+                value: col[i + 1],
+                previous: col[i],
+            });
+        }
+        Ok(col)
+    }
+
     /// The column at 0-based `index` (after dropping all-empty columns).
     pub fn column_at(&self, index: usize) -> Result<&[f64], TableError> {
         self.columns
@@ -351,6 +380,9 @@ mod tests {
         let e = t.varying_column("u").unwrap_err().to_string();
         assert_eq!(e, "x.csv: column `u` is constant (2): no excitation");
         assert_eq!(t.varying_column("y").unwrap(), [1.0, 3.0]);
+        let e = t.increasing_column("u").unwrap_err().to_string();
+        assert_eq!(e, "x.csv:3: column `u` does not increase (2 after 2)");
+        assert_eq!(t.increasing_column("y").unwrap(), [1.0, 3.0]);
         let e = t.require_rows(3).unwrap_err().to_string();
         assert_eq!(e, "x.csv: 2 samples, need at least 3");
     }

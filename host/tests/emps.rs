@@ -66,6 +66,13 @@ fn a_record_without_motion_is_refused() {
     std::fs::write(&path, record(0.0)).unwrap();
     let e = Record::read(&path).unwrap_err().to_string();
     assert!(e.contains("column `qg` is constant"), "{e}");
+    let backwards = record(1e-6).replace("\n0.005,", "\n0.003,");
+    std::fs::write(&path, backwards).unwrap();
+    let e = Record::read(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("still.csv:7: column `t` does not increase"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 

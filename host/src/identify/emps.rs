@@ -83,10 +83,12 @@ pub struct Record {
 }
 
 impl Record {
-    /// Read a benchmark CSV (columns `t`, `qm`, `qg`, `force_N(gtau*vir)`, optional `pulses_N`).
+    /// Read a benchmark CSV (columns `t`, `qm`, `qg`, `force_N(gtau*vir)`, optional `pulses_N`):
+    /// at least [`MIN_SAMPLES`] rows, `t` increasing, `qg` varying.
     pub fn read(path: &Path) -> Result<Record, TableError> {
         let t = Table::read(path)?;
         t.require_rows(MIN_SAMPLES)?;
+        t.increasing_column("t")?;
         let pulses = match t.column("pulses_N") {
             Ok(p) => p.to_vec(),
             Err(_) => vec![0.0; t.len()],
