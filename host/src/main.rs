@@ -6,8 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
-use plantlab_host::identify::commands as identify;
-use plantlab_host::{bench, demo, hil};
+use plantlab_host::{bench, demo, hil, identify};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -92,6 +91,11 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Identify model parameters from data files.
+    Identify {
+        #[command(subcommand)]
+        method: identify::cli::Method,
+    },
     /// Benchmarks: one `name: value unit` line per figure.
     Bench {
         /// Also write the figures as JSON to FILE.
@@ -106,22 +110,15 @@ enum Command {
         /// Lockstep periods of the QEMU run and round trips of the echo run.
         #[arg(long, default_value_t = 1_000)]
         qemu_steps: usize,
+        /// PSO iterations of the Bouc–Wen identification figure (40 particles, 8192 samples);
+        /// 0 skips the identification figures.
+        #[arg(long, default_value_t = 200)]
+        identify_iterations: usize,
+        /// Iterations of the same search run in Rust and in the numpy peer for the speed-up
+        /// (0: not measured).
+        #[arg(long, default_value_t = 1)]
+        numpy_iterations: usize,
     },
-    /// Identify a model from data; writes its parameters as TOML.
-    #[command(subcommand)]
-    Identify(Identify),
-}
-
-#[derive(Subcommand)]
-enum Identify {
-    /// 2nd-order transfer function from frequency-response data (seed 5).
-    Frf(identify::FrfArgs),
-    /// Closed inner loop by least-squares ARX, mapped to (a s + b)/(s^2 + c s + d) (seed 3).
-    Arx(identify::ArxArgs),
-    /// Hysteresis: Prandtl–Ishlinskii vs BP vs GA-BP network, seed-5 metrics (seed 5).
-    Hysteresis(identify::HysteresisArgs),
-    /// Ship heave–pitch matrices, GA vs least squares on the seed's split (seed 4).
-    Ship(identify::ShipArgs),
 }
 
 fn main() -> ExitCode {
@@ -140,11 +137,14 @@ fn main() -> ExitCode {
 }
 
 /// Errors the user fixes by changing the command: a port that does not open, a configuration
-/// the firmware refuses, a plant, controller or option that is wrong, data a fit cannot use.
+/// the firmware refuses, a plant, controller or option that is wrong, a data file a fit cannot
+/// use, a search space or setting out of range.
 fn is_bad_input(e: &anyhow::Error) -> bool {
-    identify::is_bad_input(e)
+    identify::commands::is_bad_input(e)
         || e.chain().any(|c| {
             c.is::<hil::HilInputError>()
+                || c.is::<identify::search_space::OptimiseError>()
+                || c.is::<identify::emps::EmpsError>()
                 || matches!(
                     c.downcast_ref::<LinkError>(),
                     Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
@@ -224,13 +224,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
+        Command::Identify { method } => identify::cli::run(method),
         Command::Bench {
             json,
             no_qemu,
             inproc_steps,
             qemu_steps,
+            identify_iterations,
+            numpy_iterations,
         } => {
             let opts = bench::BenchOptions {
+                identify_iterations,
+                numpy_iterations,
                 inproc_steps,
                 qemu_steps,
                 no_qemu,
@@ -244,16 +249,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 plantlab_hil::record::write_atomically(&path, text.as_bytes())
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
-            Ok(())
-        }
-        Command::Identify(method) => {
-            let summary = match method {
-                Identify::Frf(args) => identify::run_frf(&args)?,
-                Identify::Arx(args) => identify::run_arx(&args)?,
-                Identify::Hysteresis(args) => identify::run_hysteresis(&args)?,
-                Identify::Ship(args) => identify::run_ship(&args)?,
-            };
-            print!("{summary}");
             Ok(())
         }
     }

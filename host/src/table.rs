@@ -68,6 +68,40 @@ pub enum TableError {
         /// The file.
         path: PathBuf,
     },
+    /// Fewer data rows than the method needs.
+    #[error("{path}: {found} samples, need at least {need}")]
+    TooFewRows {
+        /// The file.
+        path: PathBuf,
+        /// Data rows in the file.
+        found: usize,
+        /// Rows needed.
+        need: usize,
+    },
+    /// A column that must increase (time) does not.
+    #[error("{path}:{line}: column `{name}` does not increase ({value} after {previous})")]
+    NotIncreasing {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the offending row.
+        line: usize,
+        /// The column.
+        name: String,
+        /// Its value on that row.
+        value: f64,
+        /// Its value on the row before.
+        previous: f64,
+    },
+    /// A column that must vary (an excitation) is constant.
+    #[error("{path}: column `{name}` is constant ({value}): no excitation")]
+    Constant {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        name: String,
+        /// Its only value.
+        value: f64,
+    },
 }
 
 /// A rectangular table of finite numbers, stored by column.
@@ -245,6 +279,47 @@ impl Table {
             })
     }
 
+    /// Fail unless the table has at least `need` data rows.
+    pub fn require_rows(&self, need: usize) -> Result<(), TableError> {
+        if self.len() < need {
+            return Err(TableError::TooFewRows {
+                path: self.path.clone(),
+                found: self.len(),
+                need,
+            });
+        }
+        Ok(())
+    }
+
+    /// The column `name`, failing when it is constant (no excitation in it).
+    pub fn varying_column(&self, name: &str) -> Result<&[f64], TableError> {
+        let col = self.column(name)?;
+        let first = col.first().copied().unwrap_or(0.0);
+        if col.iter().all(|&v| v == first) {
+            return Err(TableError::Constant {
+                path: self.path.clone(),
+                name: name.to_owned(),
+                value: first,
+            });
+        }
+        Ok(col)
+    }
+
+    /// The column `name`, failing at the first row where it does not strictly increase.
+    pub fn increasing_column(&self, name: &str) -> Result<&[f64], TableError> {
+        let col = self.column(name)?;
+        if let Some(i) = col.windows(2).position(|w| w[1] <= w[0]) {
+            return Err(TableError::NotIncreasing {
+                path: self.path.clone(),
+                line: self.lines[i + 1],
+                name: name.to_owned(),
+                value: col[i + 1],
+                previous: col[i],
+            });
+        }
+        Ok(col)
+    }
+
     /// The column at 0-based `index` (after dropping all-empty columns).
     pub fn column_at(&self, index: usize) -> Result<&[f64], TableError> {
         self.columns
@@ -301,6 +376,15 @@ mod tests {
         let e = parse("u,y\n1,2\n").unwrap().column("t").unwrap_err();
         assert_eq!(e.to_string(), "x.csv: no column `t` (columns: u,y)");
         assert!(matches!(parse("# only\n"), Err(TableError::Empty { .. })));
+        let t = parse("u,y\n2,1\n2,3\n").unwrap();
+        let e = t.varying_column("u").unwrap_err().to_string();
+        assert_eq!(e, "x.csv: column `u` is constant (2): no excitation");
+        assert_eq!(t.varying_column("y").unwrap(), [1.0, 3.0]);
+        let e = t.increasing_column("u").unwrap_err().to_string();
+        assert_eq!(e, "x.csv:3: column `u` does not increase (2 after 2)");
+        assert_eq!(t.increasing_column("y").unwrap(), [1.0, 3.0]);
+        let e = t.require_rows(3).unwrap_err().to_string();
+        assert_eq!(e, "x.csv: 2 samples, need at least 3");
     }
 
     proptest::proptest! {

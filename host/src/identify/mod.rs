@@ -13,17 +13,32 @@
 //! - [`transfer_function`]: continuous transfer functions, TOML form, ZOH simulation.
 //! - [`commands`]: the `plantlab identify` commands of seeds 3 and 5.
 //! - [`progress`]: progress bars shown only on a terminal.
+//! - [`pso`]: particle swarm optimisation (seed 1).
+//! - [`refine`]: Nelder–Mead refinement of a global optimum.
+//! - [`bouc_wen`]: the Bouc–Wen benchmark's model, simulator and grey-box fit.
+//! - [`emps`]: the EMPS benchmark's closed loop and friction identification.
+//! - [`lugre`]: LuGre friction and its seed-2 identification problems.
+//! - [`cfa`], [`gso`]: Cuttlefish and Glowworm swarm optimisers (seed 2).
+//! - [`cli`]: the `plantlab identify` subcommands.
 
 pub mod arx;
+pub mod bouc_wen;
 pub mod bp;
+pub mod cfa;
+pub mod cli;
 pub mod commands;
+pub mod emps;
 pub mod excitation;
 pub mod frf;
 pub mod ga;
+pub mod gso;
 pub mod hysteresis;
+pub mod lugre;
 pub mod metrics;
 pub mod play;
 pub mod progress;
+pub mod pso;
+pub mod refine;
 pub mod search_space;
 pub mod ship;
 pub mod transfer_function;

@@ -81,6 +81,14 @@ impl Bounds {
         self.lo.len()
     }
 
+    /// The point at unit-cube coordinates `t` (`0` is `lo`, `1` is `hi`), clamped into the box.
+    pub fn from_unit(&self, t: &[f64]) -> Vec<f64> {
+        t.iter()
+            .zip(self.lo.iter().zip(&self.hi))
+            .map(|(&ti, (&lo, &hi))| lo + ti.clamp(0.0, 1.0) * (hi - lo))
+            .collect()
+    }
+
     /// Clamp `x` into the box, in place.
     pub fn clamp(&self, x: &mut [f64]) {
         for ((xi, &lo), &hi) in x.iter_mut().zip(&self.lo).zip(&self.hi) {
@@ -102,6 +110,68 @@ pub struct Optimum {
     pub trace: Vec<(usize, f64)>,
     /// True when the stopping rule (tolerance) was met; false when the budget ran out first.
     pub converged: bool,
+}
+
+impl Optimum {
+    /// One line for the user: the best cost, the evaluations spent, and whether the optimiser met
+    /// its stopping rule or ran out of budget first.
+    pub fn summary(&self) -> String {
+        if self.converged {
+            format!(
+                "converged: best cost {:.6e} after {} evaluations",
+                self.cost, self.evaluations
+            )
+        } else {
+            format!(
+                "did not converge within {} evaluations; best cost {:.6e}",
+                self.evaluations, self.cost
+            )
+        }
+    }
+}
+
+/// Why an optimiser could not start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OptimiseError {
+    /// The search space is not a valid box.
+    #[error(transparent)]
+    Bounds(#[from] BoundsError),
+    /// A setting outside its range.
+    #[error("setting `{name}` = {value}: {need}")]
+    Setting {
+        /// The setting's name.
+        name: &'static str,
+        /// Its value, as given.
+        value: String,
+        /// What it must be.
+        need: &'static str,
+    },
+    /// The starting point has a different dimension than the bounds.
+    #[error("start point has {found} parameters, the bounds {expected}")]
+    StartDimension {
+        /// Parameters in the start point.
+        found: usize,
+        /// Parameters in the bounds.
+        expected: usize,
+    },
+}
+
+/// Check a setting, naming it in the error.
+pub fn check_setting<T: std::fmt::Display>(
+    name: &'static str,
+    value: T,
+    ok: bool,
+    need: &'static str,
+) -> Result<(), OptimiseError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(OptimiseError::Setting {
+            name,
+            value: value.to_string(),
+            need,
+        })
+    }
 }
 
 #[cfg(test)]
