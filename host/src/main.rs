@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
+use plantlab_host::diagnose::{self, DiagnoseError};
 use plantlab_host::{bench, demo};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -60,6 +61,27 @@ enum Command {
         #[arg(long, default_value_t = 1_000)]
         qemu_steps: usize,
     },
+    /// Sim-to-real gap diagnosis: where the nominal's error lies and which effect explains it.
+    Diagnose(DiagnoseArgs),
+}
+
+#[derive(clap::Args)]
+struct DiagnoseArgs {
+    /// The measured record (CSV: t, u, y).
+    #[arg(long)]
+    real: PathBuf,
+    /// A separate held-out record (else REAL is split in time).
+    #[arg(long)]
+    holdout: Option<PathBuf>,
+    /// The nominal: a transfer-function TOML, or `linear` (fitted by the tool).
+    #[arg(long)]
+    nominal: String,
+    /// Write the diagnosis JSON (plantlab.diagnosis/1) to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write report.md and SVG plots into this folder.
+    #[arg(long)]
+    report: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -84,7 +106,7 @@ fn is_bad_input(e: &anyhow::Error) -> bool {
         matches!(
             c.downcast_ref::<LinkError>(),
             Some(LinkError::SerialOpen { .. } | LinkError::Configuration { .. })
-        )
+        ) || c.downcast_ref::<DiagnoseError>().is_some()
     })
 }
 
@@ -135,5 +157,53 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Diagnose(args) => run_diagnose(args),
     }
+}
+
+fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
+    use diagnose::{data::Record, nominal, NominalSpec};
+    let real = Record::read(&args.real).map_err(DiagnoseError::from)?;
+    let holdout = match &args.holdout {
+        Some(p) => Some(Record::read(p).map_err(DiagnoseError::from)?),
+        None => None,
+    };
+    let spec = if args.nominal == "linear" {
+        NominalSpec::Linear
+    } else {
+        let tf = nominal::read_transfer_function(args.nominal.as_ref(), real.dt_s)
+            .map_err(DiagnoseError::from)?;
+        NominalSpec::TransferFunction(tf)
+    };
+    let (d, traces) = diagnose::diagnose(real, holdout, &spec)?;
+    if let Some(dir) = &args.report {
+        diagnose::report::write_report(dir, &d, &traces)
+            .with_context(|| format!("cannot write the report to {}", dir.display()))?;
+    }
+    if let Some(path) = &args.json {
+        plantlab_hil::record::write_atomically(path, serde_json::to_string_pretty(&d)?.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let v = &d.verdict;
+    println!(
+        "gap: held-out RMS {:.6e} (NRMSE {:.4})",
+        d.gap.rms, d.gap.nrmse
+    );
+    for c in d.candidates.iter().take(5) {
+        println!(
+            "candidate {:<26} reduction {:>6.1} %  dBIC {:>10.1}  confidence {:.2}",
+            c.effect,
+            c.reduction * 100.0,
+            c.delta_bic,
+            c.confidence
+        );
+    }
+    println!(
+        "verdict: {} (confidence {:.2}, reduction {:.1} %): {}",
+        v.effect,
+        v.confidence,
+        v.reduction * 100.0,
+        v.reason
+    );
+    Ok(())
 }

@@ -1,0 +1,203 @@
+//! Input–output records for the diagnosis: read from CSV (`t`, `u`, `y`), checked, split in time.
+
+use crate::table::{Table, TableError};
+use std::path::{Path, PathBuf};
+
+/// Fewest samples a training or held-out part may have.
+pub const MIN_PART_SAMPLES: usize = 64;
+
+/// What is wrong with a record.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// The file itself (unreadable, ragged, non-numeric, missing column).
+    #[error(transparent)]
+    Table(#[from] TableError),
+    /// `t` does not increase strictly.
+    #[error("{path}:{line}: column `t` does not increase ({previous} then {value})")]
+    NonMonotonicTime {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the offending row.
+        line: usize,
+        /// `t` of the row before, s.
+        previous: f64,
+        /// `t` of this row, s.
+        value: f64,
+    },
+    /// Too few samples for a training and a held-out part.
+    #[error("{what}: {samples} samples, at least {needed} needed for the split")]
+    TooShort {
+        /// The record or part.
+        what: String,
+        /// Samples it has.
+        samples: usize,
+        /// Samples needed.
+        needed: usize,
+    },
+    /// The sample periods of two records differ.
+    #[error("{what}: sample period {found_s} s, the other record has {expected_s} s")]
+    PeriodMismatch {
+        /// The record.
+        what: String,
+        /// Its period, s.
+        found_s: f64,
+        /// The period expected, s.
+        expected_s: f64,
+    },
+}
+
+/// A uniformly sampled single-input single-output record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Record {
+    /// Where it comes from (file, or a description), for messages.
+    pub name: String,
+    /// Sample period, s.
+    pub dt_s: f64,
+    /// Input samples (the unit of the data).
+    pub u: Vec<f64>,
+    /// Output samples (the unit of the data).
+    pub y: Vec<f64>,
+    /// Time of the first sample, s.
+    pub t0_s: f64,
+}
+
+impl Record {
+    /// A record from samples; `name` appears in messages.
+    pub fn new(name: &str, dt_s: f64, u: Vec<f64>, y: Vec<f64>) -> Self {
+        Self {
+            name: name.into(),
+            dt_s,
+            u,
+            y,
+            t0_s: 0.0,
+        }
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.u.len()
+    }
+
+    /// True when there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.u.is_empty()
+    }
+
+    /// Samples `range` as a record of their own (time origin kept).
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Record {
+        Record {
+            name: self.name.clone(),
+            dt_s: self.dt_s,
+            t0_s: self.t0_s + range.start as f64 * self.dt_s,
+            u: self.u[range.clone()].to_vec(),
+            y: self.y[range].to_vec(),
+        }
+    }
+
+    /// Read a CSV with columns `t` (s), `u` and `y` (or `u0`, `y0`: the first channel).
+    pub fn read(path: &Path) -> Result<Record, DataError> {
+        let table = Table::read(path)?;
+        let t = table.column("t")?;
+        let pick = |a: &str, b: &str| table.column(a).or_else(|_| table.column(b));
+        let u = pick("u", "u0").map_err(|_| missing(&table, "u"))?;
+        let y = pick("y", "y0").map_err(|_| missing(&table, "y"))?;
+        for i in 1..t.len() {
+            if t[i] <= t[i - 1] {
+                return Err(DataError::NonMonotonicTime {
+                    path: path.to_owned(),
+                    line: table.lines[i],
+                    previous: t[i - 1],
+                    value: t[i],
+                });
+            }
+        }
+        if t.len() < 2 * MIN_PART_SAMPLES {
+            return Err(DataError::TooShort {
+                what: path.display().to_string(),
+                samples: t.len(),
+                needed: 2 * MIN_PART_SAMPLES,
+            });
+        }
+        let dt_s = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+        Ok(Record {
+            name: path.display().to_string(),
+            dt_s,
+            u: u.to_vec(),
+            y: y.to_vec(),
+            t0_s: t[0],
+        })
+    }
+}
+
+fn missing(table: &Table, name: &str) -> DataError {
+    DataError::Table(TableError::MissingColumn {
+        path: table.path.clone(),
+        name: name.into(),
+        available: table.names.join(","),
+    })
+}
+
+/// Training and held-out parts, and where the split was made.
+#[derive(Debug, Clone)]
+pub struct Split {
+    /// The part models are fitted on.
+    pub train: Record,
+    /// The part all judgements are made on.
+    pub holdout: Record,
+    /// Where the holdout comes from, in words.
+    pub description: String,
+}
+
+/// Fraction of a single record kept for training when no held-out file is given.
+pub const TRAIN_FRACTION: f64 = 0.7;
+
+/// Split `real` in time (first 70 % train, rest held out), or pair it with `holdout`.
+pub fn split(real: Record, holdout: Option<Record>) -> Result<Split, DataError> {
+    match holdout {
+        Some(h) => {
+            if ((h.dt_s - real.dt_s) / real.dt_s).abs() > 1e-3 {
+                return Err(DataError::PeriodMismatch {
+                    what: h.name.clone(),
+                    found_s: h.dt_s,
+                    expected_s: real.dt_s,
+                });
+            }
+            for r in [&real, &h] {
+                if r.len() < MIN_PART_SAMPLES {
+                    return Err(DataError::TooShort {
+                        what: r.name.clone(),
+                        samples: r.len(),
+                        needed: MIN_PART_SAMPLES,
+                    });
+                }
+            }
+            let description = format!("trained on {}, held out: {}", real.name, h.name);
+            Ok(Split {
+                train: real,
+                holdout: h,
+                description,
+            })
+        }
+        None => {
+            let n = real.len();
+            let cut = (n as f64 * TRAIN_FRACTION).round() as usize;
+            if cut < MIN_PART_SAMPLES || n - cut < MIN_PART_SAMPLES {
+                return Err(DataError::TooShort {
+                    what: real.name.clone(),
+                    samples: n,
+                    needed: (MIN_PART_SAMPLES as f64 / (1.0 - TRAIN_FRACTION)).ceil() as usize,
+                });
+            }
+            let t_cut = real.t0_s + cut as f64 * real.dt_s;
+            Ok(Split {
+                description: format!(
+                    "{} split in time at t = {t_cut:.6} s (sample {cut}): first {:.0} % trains, the rest is held out",
+                    real.name,
+                    TRAIN_FRACTION * 100.0
+                ),
+                train: real.slice(0..cut),
+                holdout: real.slice(cut..n),
+            })
+        }
+    }
+}

@@ -1,0 +1,505 @@
+//! The candidate effects: how each augments the nominal's structure from a few bounded
+//! parameters, and the search that fits them.
+
+use super::data::Record;
+use super::model::{fit, Exogenous, Feedback, Fitted, InputMap, OutputMap, Scales, Structure};
+use std::collections::BTreeMap;
+
+/// The named effects a diagnosis can attribute a gap to (the contract's vocabulary, without
+/// `none`, `parameter_mismatch` and `unknown`, which are verdicts rather than augmentations).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effect {
+    /// Pure input delay (whole samples).
+    Delay,
+    /// First-order actuator lag.
+    ActuatorLag,
+    /// Saturation of the input or of the output.
+    Saturation,
+    /// Dead zone on the input.
+    DeadZone,
+    /// Backlash (play) on the input.
+    Backlash,
+    /// Coulomb friction: a sign-of-velocity feedback.
+    CoulombFriction,
+    /// Stribeck friction: Coulomb plus a low-speed term.
+    StribeckFriction,
+    /// Rate-independent hysteresis (Prandtl–Ishlinskii), on the input or in the feedback path.
+    Hysteresis,
+    /// Hysteresis whose play widths grow with the input rate.
+    RateDependentHysteresis,
+    /// Slow first-order memory of the input.
+    Creep,
+    /// An added lightly damped mode (two more poles and zeros).
+    Resonance,
+    /// Cubic output feedback (hardening or softening spring).
+    CubicStiffness,
+    /// Input quantization.
+    Quantization,
+    /// A slow output trend.
+    Drift,
+}
+
+/// Every effect, in the contract's order.
+pub const ALL_EFFECTS: [Effect; 14] = [
+    Effect::Delay,
+    Effect::ActuatorLag,
+    Effect::Saturation,
+    Effect::DeadZone,
+    Effect::Backlash,
+    Effect::CoulombFriction,
+    Effect::StribeckFriction,
+    Effect::Hysteresis,
+    Effect::RateDependentHysteresis,
+    Effect::Creep,
+    Effect::Resonance,
+    Effect::CubicStiffness,
+    Effect::Quantization,
+    Effect::Drift,
+];
+
+/// Play operators in a Prandtl–Ishlinskii bank.
+const PLAY_OPERATORS: usize = 5;
+
+/// Largest extra input delay searched, samples.
+const MAX_EXTRA_DELAY: usize = 25;
+
+/// What the effect builders need to know about the training data.
+#[derive(Debug, Clone)]
+pub struct Context {
+    /// The nominal's structure (orders and delay) the effects augment.
+    pub base: Structure,
+    /// Scales of the training data.
+    pub scales: Scales,
+    /// Range of u on the training part.
+    pub u_range: (f64, f64),
+    /// Range of y on the training part.
+    pub y_range: (f64, f64),
+    /// Sample period, s.
+    pub dt_s: f64,
+}
+
+fn range(x: &[f64]) -> (f64, f64) {
+    x.iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        })
+}
+
+impl Context {
+    /// The context of `train` around the nominal structure `base`.
+    pub fn new(base: Structure, train: &Record, scales: Scales) -> Context {
+        let mut base = base;
+        base.bias = true;
+        Context {
+            base,
+            scales,
+            u_range: range(&train.u),
+            y_range: range(&train.y),
+            dt_s: train.dt_s,
+        }
+    }
+}
+
+/// Discrete pole of a first-order lag with time constant `tau` samples.
+fn pole(tau_samples: f64) -> f64 {
+    (-1.0 / tau_samples).exp()
+}
+
+/// Time constant in samples from a unit parameter, log-spaced over [lo, hi].
+fn log_span(p: f64, lo: f64, hi: f64) -> f64 {
+    lo * (hi / lo).powf(p.clamp(0.0, 1.0))
+}
+
+fn thresholds(r_max: f64) -> Vec<f64> {
+    (1..=PLAY_OPERATORS)
+        .map(|i| r_max * i as f64 / PLAY_OPERATORS as f64)
+        .collect()
+}
+
+impl Effect {
+    /// The contract's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Effect::Delay => "delay",
+            Effect::ActuatorLag => "actuator_lag",
+            Effect::Saturation => "saturation",
+            Effect::DeadZone => "dead_zone",
+            Effect::Backlash => "backlash",
+            Effect::CoulombFriction => "coulomb_friction",
+            Effect::StribeckFriction => "stribeck_friction",
+            Effect::Hysteresis => "hysteresis",
+            Effect::RateDependentHysteresis => "rate_dependent_hysteresis",
+            Effect::Creep => "creep",
+            Effect::Resonance => "resonance",
+            Effect::CubicStiffness => "cubic_stiffness",
+            Effect::Quantization => "quantization",
+            Effect::Drift => "drift",
+        }
+    }
+
+    /// Number of continuous parameters (each searched in [0, 1]).
+    fn dims(self) -> usize {
+        match self {
+            Effect::Saturation | Effect::DeadZone | Effect::RateDependentHysteresis => 2,
+            Effect::ActuatorLag
+            | Effect::Backlash
+            | Effect::StribeckFriction
+            | Effect::Hysteresis
+            | Effect::Creep
+            | Effect::Quantization => 1,
+            Effect::Delay
+            | Effect::CoulombFriction
+            | Effect::Resonance
+            | Effect::CubicStiffness
+            | Effect::Drift => 0,
+        }
+    }
+
+    /// Discrete variants (where the effect sits, or an integer parameter).
+    fn variants(self) -> Vec<&'static str> {
+        match self {
+            Effect::Saturation | Effect::Hysteresis => vec!["input", "output"],
+            Effect::CoulombFriction | Effect::StribeckFriction => {
+                vec!["sign of the output", "sign of the output's rate"]
+            }
+            Effect::Delay => vec!["samples"; MAX_EXTRA_DELAY],
+            _ => vec![""],
+        }
+    }
+
+    /// The augmented structure for unit parameters `p` and variant `variant`.
+    fn build(self, ctx: &Context, p: &[f64], variant: usize) -> Structure {
+        let mut s = ctx.base.clone();
+        let (u0, u1) = ctx.u_range;
+        let (y0, y1) = ctx.y_range;
+        let du = (u1 - u0).max(1e-300);
+        let dy = (y1 - y0).max(1e-300);
+        let fb_lags = s.nb.clamp(1, 2);
+        match self {
+            Effect::Delay => s.delay += variant + 1,
+            Effect::ActuatorLag => {
+                s.input = InputMap::Lag {
+                    pole: pole(log_span(p[0], 0.3, 300.0)),
+                }
+            }
+            Effect::Saturation => {
+                let (lo_span, hi_span) = (p[0] * 0.45, p[1] * 0.45);
+                if variant == 0 {
+                    s.input = InputMap::Saturation {
+                        lo: u0 + lo_span * du,
+                        hi: u1 - hi_span * du,
+                    };
+                } else {
+                    s.output = OutputMap::Clip {
+                        lo: y0 + lo_span * dy - 0.01 * dy,
+                        hi: y1 - hi_span * dy + 0.01 * dy,
+                    };
+                }
+            }
+            Effect::DeadZone => {
+                s.input = InputMap::DeadZone {
+                    center: ctx.scales.u_center + (p[0] - 0.5) * 0.5 * du,
+                    width: p[1] * 0.3 * du,
+                }
+            }
+            Effect::Backlash => {
+                s.input = InputMap::Backlash {
+                    width: p[0] * 0.3 * du,
+                }
+            }
+            Effect::CoulombFriction => {
+                s.feedback = Some((Feedback::Sign { rate: variant == 1 }, fb_lags))
+            }
+            Effect::StribeckFriction => {
+                s.feedback = Some((
+                    Feedback::Stribeck {
+                        rate: variant == 1,
+                        vs: log_span(p[0], 0.02, 2.0),
+                    },
+                    fb_lags,
+                ))
+            }
+            Effect::Hysteresis | Effect::RateDependentHysteresis => {
+                let bank = thresholds(log_span(p[0], 0.05, 3.0));
+                if variant == 0 {
+                    s.exogenous.push(Exogenous::PlayBank {
+                        thresholds: bank,
+                        rate_gain: p.get(1).map_or(0.0, |g| 4.0 * g),
+                    });
+                } else {
+                    s.feedback = Some((Feedback::PlayBank { thresholds: bank }, 1));
+                }
+            }
+            Effect::Creep => s.exogenous.push(Exogenous::SlowFilter {
+                pole: pole(log_span(p[0], 20.0, 20_000.0)),
+            }),
+            Effect::Resonance => {
+                s.na += 2;
+                s.nb += 2;
+            }
+            Effect::CubicStiffness => s.feedback = Some((Feedback::Cubic, fb_lags)),
+            Effect::Quantization => {
+                s.input = InputMap::Quantization {
+                    step: log_span(p[0], 1e-3, 0.2) * du,
+                }
+            }
+            Effect::Drift => s.exogenous.push(Exogenous::Trend),
+        }
+        s
+    }
+
+    /// The effect's physical parameters of a fitted structure.
+    fn describe(self, ctx: &Context, fitted: &Fitted) -> BTreeMap<String, f64> {
+        let s = &fitted.model.structure;
+        let sc = &ctx.scales;
+        let mut out = BTreeMap::new();
+        let mut put = |k: &str, v: f64| {
+            out.insert(k.to_owned(), v);
+        };
+        let feedback_sum = |width: usize, which: usize| -> (f64, f64) {
+            let at = s.na + s.nb;
+            let lags = s.feedback.as_ref().map_or(0, |f| f.1);
+            let idx: Vec<usize> = (0..lags).map(|l| at + l * width + which).collect();
+            let v = idx.iter().map(|&i| fitted.model.theta[i]).sum();
+            let sd = idx
+                .iter()
+                .map(|&i| fitted.std[i].powi(2))
+                .sum::<f64>()
+                .sqrt();
+            (v, sd)
+        };
+        match (self, &s.input, &s.output, &s.feedback, s.exogenous.last()) {
+            (Effect::Delay, ..) => {
+                let extra = s.delay - ctx.base.delay;
+                put("delay_samples", extra as f64);
+                put("delay_s", extra as f64 * ctx.dt_s);
+            }
+            (Effect::ActuatorLag, InputMap::Lag { pole }, ..) => {
+                put("tau_s", -ctx.dt_s / pole.ln());
+            }
+            (Effect::Saturation, InputMap::Saturation { lo, hi }, ..)
+            | (Effect::Saturation, _, OutputMap::Clip { lo, hi }, ..) => {
+                put("lower", *lo);
+                put("upper", *hi);
+            }
+            (Effect::DeadZone, InputMap::DeadZone { center, width }, ..) => {
+                put("center", *center);
+                put("half_width", *width);
+            }
+            (Effect::Backlash, InputMap::Backlash { width }, ..) => put("half_width", *width),
+            (Effect::CoulombFriction, _, _, Some(_), _) => {
+                let (v, sd) = feedback_sum(1, 0);
+                put("sign_gain", v);
+                put("sign_gain_std", sd);
+            }
+            (Effect::StribeckFriction, _, _, Some((Feedback::Stribeck { rate, vs }, _)), _) => {
+                let (v, sd) = feedback_sum(2, 0);
+                let (w, wd) = feedback_sum(2, 1);
+                put("sign_gain", v);
+                put("sign_gain_std", sd);
+                put("stribeck_gain", w);
+                put("stribeck_gain_std", wd);
+                put(
+                    "stribeck_velocity",
+                    vs * if *rate {
+                        sc.dy_scale / ctx.dt_s
+                    } else {
+                        sc.y_scale
+                    },
+                );
+            }
+            (Effect::Hysteresis | Effect::RateDependentHysteresis, _, _, fb, exo) => {
+                let (bank, scale) = match (fb, exo) {
+                    (Some((Feedback::PlayBank { thresholds }, _)), _) => (thresholds, sc.y_scale),
+                    (
+                        _,
+                        Some(Exogenous::PlayBank {
+                            thresholds,
+                            rate_gain,
+                        }),
+                    ) => {
+                        if self == Effect::RateDependentHysteresis {
+                            put("rate_gain", *rate_gain);
+                        }
+                        (thresholds, sc.u_scale)
+                    }
+                    _ => return out,
+                };
+                put(
+                    "largest_play_threshold",
+                    bank.last().copied().unwrap_or(0.0) * scale,
+                );
+            }
+            (Effect::Creep, _, _, _, Some(Exogenous::SlowFilter { pole })) => {
+                put("tau_s", -ctx.dt_s / pole.ln());
+            }
+            (Effect::Resonance, ..) => {
+                put("added_poles", 2.0);
+            }
+            (Effect::CubicStiffness, ..) => {
+                let (v, sd) = feedback_sum(1, 0);
+                put("cubic_gain", v);
+                put("cubic_gain_std", sd);
+            }
+            (Effect::Quantization, InputMap::Quantization { step }, ..) => put("step", *step),
+            (Effect::Drift, ..) => {
+                let i = fitted.model.theta.len() - 2;
+                put("trend_per_s", fitted.model.theta[i] / sc.span_s);
+                put("trend_per_s_std", fitted.std[i] / sc.span_s);
+            }
+            _ => {}
+        }
+        out
+    }
+}
+
+/// An effect fitted on the training part.
+#[derive(Debug, Clone)]
+pub struct EffectFit {
+    /// Which effect.
+    pub effect: Effect,
+    /// Where it sits (`input`, `output`, …), empty when it has one place.
+    pub variant: String,
+    /// The augmented model.
+    pub fitted: Fitted,
+    /// Number of fitted parameters (coefficients and continuous effect parameters).
+    pub n_params: usize,
+    /// The effect's parameters in physical units (`…_std`: one standard deviation).
+    pub params: BTreeMap<String, f64>,
+}
+
+/// Nelder–Mead on the unit box (a few lines; no optimiser crate needed for ≤ 2 parameters).
+fn nelder_mead(
+    f: &mut impl FnMut(&[f64]) -> f64,
+    start: &[f64],
+    step: f64,
+    evals: usize,
+) -> (Vec<f64>, f64) {
+    let n = start.len();
+    let clamp = |x: Vec<f64>| x.into_iter().map(|v| v.clamp(0.0, 1.0)).collect::<Vec<_>>();
+    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
+    let s0 = clamp(start.to_vec());
+    simplex.push((s0.clone(), f(&s0)));
+    for i in 0..n {
+        let mut x = s0.clone();
+        x[i] = if x[i] + step <= 1.0 {
+            x[i] + step
+        } else {
+            x[i] - step
+        };
+        let v = f(&x);
+        simplex.push((x, v));
+    }
+    let mut used = n + 1;
+    while used < evals {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let worst = simplex[n].clone();
+        let centroid: Vec<f64> = (0..n)
+            .map(|j| simplex[..n].iter().map(|s| s.0[j]).sum::<f64>() / n as f64)
+            .collect();
+        let towards = |t: f64| -> Vec<f64> {
+            clamp(
+                (0..n)
+                    .map(|j| centroid[j] + t * (worst.0[j] - centroid[j]))
+                    .collect(),
+            )
+        };
+        let xr = towards(-1.0);
+        let fr = f(&xr);
+        used += 1;
+        if fr < simplex[0].1 {
+            let xe = towards(-2.0);
+            let fe = f(&xe);
+            used += 1;
+            simplex[n] = if fe < fr { (xe, fe) } else { (xr, fr) };
+        } else if fr < simplex[n - 1].1 {
+            simplex[n] = (xr, fr);
+        } else {
+            let xc = towards(0.5);
+            let fc = f(&xc);
+            used += 1;
+            if fc < worst.1 {
+                simplex[n] = (xc, fc);
+            } else {
+                let best = simplex[0].0.clone();
+                for s in simplex.iter_mut().skip(1) {
+                    s.0 = (0..n).map(|j| best[j] + 0.5 * (s.0[j] - best[j])).collect();
+                    s.1 = f(&s.0);
+                    used += 1;
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    simplex.swap_remove(0)
+}
+
+/// Evaluations of the simplex search after the seed grid.
+const SIMPLEX_EVALS: usize = 24;
+
+/// Fit `effect` on `train`: every variant and a seed grid of its parameters scored by free-run
+/// training error (equation-error fits), a simplex search from the best seed, then the final
+/// fit with simulation-error refinement.
+pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<EffectFit> {
+    let dims = effect.dims();
+    let seeds: Vec<Vec<f64>> = match dims {
+        0 => vec![vec![]],
+        1 => [0.05, 0.25, 0.5, 0.75, 0.95]
+            .iter()
+            .map(|&v| vec![v])
+            .collect(),
+        _ => {
+            let g = [0.1, 0.5, 0.9];
+            g.iter()
+                .flat_map(|&a| g.iter().map(move |&b| vec![a, b]))
+                .collect()
+        }
+    };
+    let score = |p: &[f64], v: usize| {
+        fit(&effect.build(ctx, p, v), train, &ctx.scales, false)
+            .map_or(f64::INFINITY, |f| f.train_rms)
+    };
+    let mut best: Option<(f64, Vec<f64>, usize)> = None;
+    for (v, _) in effect.variants().iter().enumerate() {
+        for p in &seeds {
+            let e = score(p, v);
+            if best.as_ref().is_none_or(|b| e < b.0) {
+                best = Some((e, p.clone(), v));
+            }
+        }
+    }
+    let (mut e, mut p, variant) = best?;
+    if dims > 0 {
+        let mut f = |x: &[f64]| score(x, variant);
+        let (x, fx) = nelder_mead(&mut f, &p, 0.1, SIMPLEX_EVALS);
+        if fx < e {
+            (p, e) = (x, fx);
+        }
+    }
+    if !e.is_finite() {
+        return None;
+    }
+    let structure = effect.build(ctx, &p, variant);
+    let fitted = fit(&structure, train, &ctx.scales, true)?;
+    let params = effect.describe(ctx, &fitted);
+    Some(EffectFit {
+        effect,
+        variant: effect.variants()[variant].to_owned(),
+        n_params: structure.n_coefficients() + dims + usize::from(effect == Effect::Delay),
+        params,
+        fitted,
+    })
+}
+
+/// The generic flexible model: the nominal's structure plus a polynomial NARX in
+/// (y_k, y_{k-1}, u_k) — an upper bound of what a smooth augmentation explains.
+pub fn fit_flexible(ctx: &Context, train: &Record) -> Option<Fitted> {
+    let mut s = ctx.base.clone();
+    s.feedback = Some((Feedback::Polynomial, 1));
+    fit(&s, train, &ctx.scales, true)
+}
+
+/// The nominal's own structure refitted (with a constant term): what recalibration alone gives.
+pub fn fit_recalibrated(ctx: &Context, train: &Record) -> Option<Fitted> {
+    fit(&ctx.base, train, &ctx.scales, true)
+}

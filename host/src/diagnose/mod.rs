@@ -1,0 +1,416 @@
+//! Sim-to-real gap diagnosis: where the nominal's held-out error lies, which named effect explains
+//! it, and how far it shrinks once that effect is added — judged on held-out data, in free run.
+//!
+//! - [`data`]: records, checks, the train/held-out split.
+//! - [`nominal`]: the nominal (transfer-function TOML discretised exactly, or a fitted `linear`).
+//! - [`model`]: the model family, its least-squares fit and free-run simulation.
+//! - [`effects`]: the candidate augmentations and their parameter search.
+//! - [`localise`]: the gap by time segment, frequency band and operating region; residual tests.
+//! - [`report`]: Markdown and SVG plots.
+//!
+//! [`diagnose`] is the library entry point (the CLI and a validation suite call it alike).
+
+pub mod data;
+pub mod effects;
+pub mod localise;
+pub mod model;
+pub mod nominal;
+pub mod report;
+
+use data::{split, DataError, Record};
+use effects::{fit_effect, fit_flexible, fit_recalibrated, Context, Effect, ALL_EFFECTS};
+use localise::{Localisation, ResidualTests};
+use model::{rms_diff, Model, Scales};
+use nominal::{fit_linear, tf_model, DiscreteTf, NominalError};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// The nominal model the diagnosis starts from.
+#[derive(Debug, Clone)]
+pub enum NominalSpec {
+    /// A discrete transfer function (from a TOML model, already discretised).
+    TransferFunction(DiscreteTf),
+    /// A linear model the tool fits on the training part, order chosen on validation error.
+    Linear,
+}
+
+/// Why a diagnosis could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum DiagnoseError {
+    /// Bad data.
+    #[error(transparent)]
+    Data(#[from] DataError),
+    /// Bad or unusable nominal.
+    #[error(transparent)]
+    Nominal(#[from] NominalError),
+}
+
+/// The schema name of the JSON.
+pub const SCHEMA: &str = "plantlab.diagnosis/1";
+
+/// The nominal's held-out gap.
+#[derive(Debug, Clone, Serialize)]
+pub struct Gap {
+    /// Free-run RMS error on the held-out part (unit of y).
+    pub rms: f64,
+    /// RMS error over the standard deviation of the held-out output.
+    pub nrmse: f64,
+    /// Samples judged.
+    pub samples: usize,
+}
+
+/// One candidate effect, fitted and judged.
+#[derive(Debug, Clone, Serialize)]
+pub struct Candidate {
+    /// Contract effect name.
+    pub effect: String,
+    /// Where it sits (input, output, …), empty when it has one place.
+    pub variant: String,
+    /// Physical parameters (`…_std`: one standard deviation).
+    pub params: BTreeMap<String, f64>,
+    /// Free-run held-out RMS of the augmented model (unit of y).
+    pub holdout_rms_after: f64,
+    /// 1 − after/before on the held-out part.
+    pub reduction: f64,
+    /// BIC(augmented) − BIC(nominal) on the training part (negative favours the effect).
+    pub delta_bic: f64,
+    /// Parameters fitted.
+    pub n_params: usize,
+    /// Confidence that this is the effect (0–1, heuristic, not yet calibrated on a suite).
+    pub confidence: f64,
+    /// Localisation findings that agree with this effect.
+    pub evidence: Vec<String>,
+}
+
+/// The answer.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verdict {
+    /// Contract effect name, or `none`, `parameter_mismatch`, `unknown`.
+    pub effect: String,
+    /// Confidence (0–1).
+    pub confidence: f64,
+    /// Held-out gap reduction of the verdict's model (0 for `none` and `unknown`).
+    pub reduction: f64,
+    /// Why, in one sentence.
+    pub reason: String,
+}
+
+/// Reference points the verdict is measured against.
+#[derive(Debug, Clone, Serialize)]
+pub struct Bounds {
+    /// Held-out RMS after recalibrating the nominal's own parameters.
+    pub recalibrated_rms: f64,
+    /// Held-out RMS of the flexible polynomial NARX (an upper bound on what is explainable).
+    pub flexible_rms: f64,
+}
+
+/// A complete diagnosis (`plantlab.diagnosis/1`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Diagnosis {
+    /// Always [`SCHEMA`].
+    pub schema: String,
+    /// How the data were split.
+    pub split: String,
+    /// The nominal, in words.
+    pub nominal: String,
+    /// The nominal's held-out gap.
+    pub gap: Gap,
+    /// Where the gap lies.
+    #[serde(rename = "where")]
+    pub location: Localisation,
+    /// Residual tests of the nominal on the held-out part.
+    pub residual_tests: ResidualTests,
+    /// Candidates, best first.
+    pub candidates: Vec<Candidate>,
+    /// Recalibration and flexible-model reference points.
+    pub bounds: Bounds,
+    /// The answer.
+    pub verdict: Verdict,
+}
+
+/// Everything the report needs besides the JSON: the signals.
+#[derive(Debug, Clone)]
+pub struct Traces {
+    /// The held-out record.
+    pub holdout: Record,
+    /// Nominal free run on it.
+    pub nominal: Vec<f64>,
+    /// The verdict's (or the best candidate's) free run on it.
+    pub augmented: Vec<f64>,
+}
+
+/// Reduction below which no model is said to close anything (the gap is at the noise floor).
+pub const NOISE_FLOOR_REDUCTION: f64 = 0.10;
+/// Remaining gap a named effect must leave below the recalibrated one to beat recalibration.
+const BEYOND_RECALIBRATION: f64 = 0.8;
+/// Share of the flexible model's reduction a named effect must reach not to be `unknown`.
+const EXPLAINED_SHARE: f64 = 0.5;
+/// Relative held-out RMS within which the simpler candidate is preferred.
+const PARSIMONY_TOLERANCE: f64 = 0.02;
+
+fn bic(rms: f64, n: usize, k: usize) -> f64 {
+    let n = n as f64;
+    n * (rms * rms).max(1e-300).ln() + k as f64 * n.ln()
+}
+
+fn reduction(before: f64, after: f64) -> f64 {
+    if after.is_finite() {
+        1.0 - after / before
+    } else {
+        f64::NEG_INFINITY
+    }
+}
+
+/// Diagnose `real` (with an optional separate `holdout`) against `nominal`.
+pub fn diagnose(
+    real: Record,
+    holdout: Option<Record>,
+    nominal: &NominalSpec,
+) -> Result<(Diagnosis, Traces), DiagnoseError> {
+    let parts = split(real, holdout)?;
+    let (train, hold) = (&parts.train, &parts.holdout);
+    let scales = Scales::of(train);
+    let (nominal_model, nominal_text, user_nominal) = match nominal {
+        NominalSpec::TransferFunction(tf) => (
+            tf_model(tf, &scales),
+            format!(
+                "transfer function, discrete num {:?} den {:?}",
+                tf.num, tf.den
+            ),
+            true,
+        ),
+        NominalSpec::Linear => {
+            let (m, order) = fit_linear(train, &scales)?;
+            (
+                m,
+                format!("linear, order {order} (fitted, chosen on validation error)"),
+                false,
+            )
+        }
+    };
+    let nominal_hold = nominal_model
+        .simulate(hold)
+        .ok_or_else(|| NominalError::Diverges(hold.name.clone()))?;
+    let nominal_train_rms = nominal_model.rms_error(train);
+    let before = rms_diff(&nominal_hold, &hold.y).max(1e-300);
+    let (_, y_std) = {
+        let n = hold.len() as f64;
+        let m = hold.y.iter().sum::<f64>() / n;
+        (
+            m,
+            (hold.y.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt(),
+        )
+    };
+    let ctx = Context::new(nominal_model.structure.clone(), train, scales);
+    let nominal_bic = bic(nominal_train_rms, train.len(), nominal_model.theta.len());
+
+    let fits: Vec<effects::EffectFit> = std::thread::scope(|scope| {
+        let handles: Vec<_> = ALL_EFFECTS
+            .chunks(ALL_EFFECTS.len().div_ceil(2))
+            .map(|chunk| {
+                let ctx = &ctx;
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .filter_map(|&e| fit_effect(e, ctx, train))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    let recalibrated = fit_recalibrated(&ctx, train);
+    let flexible = fit_flexible(&ctx, train);
+    let held_rms = |m: Option<&Model>| m.map_or(f64::INFINITY, |m| m.rms_error(hold));
+    let recal_rms = held_rms(recalibrated.as_ref().map(|f| &f.model));
+    let flex_rms = held_rms(flexible.as_ref().map(|f| &f.model));
+
+    let location_before = localise::Localiser::new(hold, &nominal_hold, &ctx);
+    let mut scored: Vec<(Candidate, Model)> = fits
+        .into_iter()
+        .map(|f| {
+            let after = f.fitted.model.rms_error(hold);
+            let cand = Candidate {
+                effect: f.effect.name().into(),
+                variant: f.variant.clone(),
+                params: f.params.clone(),
+                holdout_rms_after: after,
+                reduction: reduction(before, after),
+                delta_bic: bic(f.fitted.train_rms, train.len(), f.n_params) - nominal_bic,
+                n_params: f.n_params,
+                confidence: 0.0,
+                evidence: location_before.evidence(f.effect),
+            };
+            (cand, f.fitted.model)
+        })
+        .collect();
+    if user_nominal {
+        if let Some(r) = &recalibrated {
+            scored.push((
+                Candidate {
+                    effect: "parameter_mismatch".into(),
+                    variant: String::new(),
+                    params: BTreeMap::new(),
+                    holdout_rms_after: recal_rms,
+                    reduction: reduction(before, recal_rms),
+                    delta_bic: bic(r.train_rms, train.len(), r.model.theta.len()) - nominal_bic,
+                    n_params: r.model.theta.len(),
+                    confidence: 0.0,
+                    evidence: Vec::new(),
+                },
+                r.model.clone(),
+            ));
+        }
+    }
+    rank(&mut scored);
+    let verdict = decide(&mut scored, before, recal_rms, flex_rms, user_nominal);
+    let chosen = scored
+        .iter()
+        .find(|(c, _)| c.effect == verdict.effect)
+        .or(scored.first())
+        .map(|(_, m)| m.clone())
+        .unwrap_or_else(|| nominal_model.clone());
+    let augmented = chosen
+        .simulate(hold)
+        .unwrap_or_else(|| nominal_hold.clone());
+    let location = location_before.localise(&augmented);
+    let residual_tests = location_before.tests();
+    let diagnosis = Diagnosis {
+        schema: SCHEMA.into(),
+        split: parts.description.clone(),
+        nominal: nominal_text,
+        gap: Gap {
+            rms: before,
+            nrmse: before / y_std.max(1e-300),
+            samples: hold.len(),
+        },
+        location,
+        residual_tests,
+        candidates: scored.into_iter().map(|(c, _)| c).collect(),
+        bounds: Bounds {
+            recalibrated_rms: recal_rms,
+            flexible_rms: flex_rms,
+        },
+        verdict,
+    };
+    let traces = Traces {
+        holdout: parts.holdout,
+        nominal: nominal_hold,
+        augmented,
+    };
+    Ok((diagnosis, traces))
+}
+
+/// Best first by held-out RMS; a simpler candidate within [`PARSIMONY_TOLERANCE`] of a more
+/// complex one ahead of it moves up (nested effects: Coulomb in Stribeck, hysteresis in its
+/// rate-dependent form).
+fn rank(scored: &mut [(Candidate, Model)]) {
+    scored.sort_by(|a, b| a.0.holdout_rms_after.total_cmp(&b.0.holdout_rms_after));
+    let Some(best) = scored.first().map(|c| c.0.holdout_rms_after) else {
+        return;
+    };
+    let near = scored
+        .iter()
+        .take_while(|c| c.0.holdout_rms_after <= best * (1.0 + PARSIMONY_TOLERANCE))
+        .count();
+    scored[..near].sort_by_key(|c| c.0.n_params);
+}
+
+/// The verdict from the ranked candidates and the two reference points; fills confidences.
+fn decide(
+    scored: &mut [(Candidate, Model)],
+    before: f64,
+    recal_rms: f64,
+    flex_rms: f64,
+    user_nominal: bool,
+) -> Verdict {
+    let flex_red = reduction(before, flex_rms).max(0.0);
+    let best_red = scored.first().map_or(0.0, |c| c.0.reduction.max(0.0));
+    let second_red = scored.get(1).map_or(0.0, |c| c.0.reduction.max(0.0));
+    let top_any = best_red.max(flex_red);
+    // Separation from the runner-up and share of the flexible bound both feed the confidence.
+    let margin = ((best_red - second_red) / best_red.max(1e-12)).clamp(0.0, 1.0);
+    let share = if flex_red > best_red {
+        best_red / flex_red
+    } else {
+        1.0
+    };
+    for (i, (c, _)) in scored.iter_mut().enumerate() {
+        let r = c.reduction.max(0.0);
+        c.confidence = if i == 0 {
+            (share * (0.5 + 0.5 * margin)).clamp(0.0, 1.0)
+        } else {
+            (share * 0.5 * r / best_red.max(1e-12)).clamp(0.0, 1.0) * (1.0 - margin)
+        };
+    }
+    if top_any < NOISE_FLOOR_REDUCTION {
+        return Verdict {
+            effect: "none".into(),
+            confidence: (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
+            reduction: 0.0,
+            reason: format!(
+                "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %): the nominal is at the noise floor",
+                NOISE_FLOOR_REDUCTION * 100.0,
+                top_any * 100.0
+            ),
+        };
+    }
+    let Some((best, _)) = scored.first() else {
+        return Verdict {
+            effect: "unknown".into(),
+            confidence: 0.0,
+            reduction: 0.0,
+            reason: "no candidate could be fitted".into(),
+        };
+    };
+    if user_nominal && best.effect != "parameter_mismatch" {
+        let recal_red = reduction(before, recal_rms);
+        if recal_red >= NOISE_FLOOR_REDUCTION
+            && best.holdout_rms_after > BEYOND_RECALIBRATION * recal_rms
+        {
+            return Verdict {
+                effect: "parameter_mismatch".into(),
+                confidence: (recal_red / best_red.max(1e-12)).clamp(0.0, 1.0),
+                reduction: recal_red,
+                reason: format!(
+                    "recalibrating the nominal closes {:.1} % of the gap and {} adds too little beyond it",
+                    recal_red * 100.0,
+                    best.effect
+                ),
+            };
+        }
+    }
+    if best_red < EXPLAINED_SHARE * flex_red {
+        return Verdict {
+            effect: "unknown".into(),
+            confidence: (1.0 - best_red / flex_red).clamp(0.0, 1.0),
+            reduction: 0.0,
+            reason: format!(
+                "a flexible model closes {:.1} % of the gap, the best named effect ({}) only {:.1} %",
+                flex_red * 100.0,
+                best.effect,
+                best_red * 100.0
+            ),
+        };
+    }
+    Verdict {
+        effect: best.effect.clone(),
+        confidence: best.confidence,
+        reduction: best.reduction,
+        reason: format!(
+            "{} closes {:.1} % of the held-out gap (runner-up {:.1} %, flexible bound {:.1} %)",
+            best.effect,
+            best_red * 100.0,
+            second_red * 100.0,
+            flex_red * 100.0
+        ),
+    }
+}
+
+/// Parse an effect name of the vocabulary (for suites and tests).
+pub fn effect_by_name(name: &str) -> Option<Effect> {
+    ALL_EFFECTS.iter().copied().find(|e| e.name() == name)
+}

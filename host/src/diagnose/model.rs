@@ -1,0 +1,684 @@
+//! The one model family every nominal and every augmentation lives in, its least-squares fit and
+//! its free-run simulation.
+//!
+//! ```text
+//! ŷ_k = out( Σ_i a_i ŷ_{k-i} + Σ_j b_j v_{k-d-j} + Σ_l c_l f_{k-l} + Σ_m e_m ψ_{m,k} + bias )
+//! ```
+//! `v = in(u)` is the input after an input effect (saturation, dead zone, backlash, lag,
+//! quantization), `f` are features of the output history (cubic stiffness, friction, play
+//! operators, polynomial NARX terms), `ψ` are extra input-history or time signals (input-side
+//! hysteresis, creep, drift) and `out` an output clip (overflow). Given the effect's few
+//! continuous parameters, every coefficient enters linearly: one least-squares solve fits them,
+//! then Steiglitz–McBride passes (every signal filtered by the last denominator) refine them
+//! towards the output-error fit the judgement is made in.
+
+use super::data::Record;
+use nalgebra::{DMatrix, DVector};
+
+/// Scales of the training data that make features dimensionless.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scales {
+    /// Mean of y.
+    pub y_center: f64,
+    /// Standard deviation of y (> 0).
+    pub y_scale: f64,
+    /// Standard deviation of the per-sample change of y (> 0).
+    pub dy_scale: f64,
+    /// Mean of u.
+    pub u_center: f64,
+    /// Standard deviation of u (> 0).
+    pub u_scale: f64,
+    /// Standard deviation of the per-sample change of u (> 0).
+    pub du_scale: f64,
+    /// Time of the first training sample, s.
+    pub t0_s: f64,
+    /// Duration of the training part, s.
+    pub span_s: f64,
+}
+
+fn mean_std(x: &[f64]) -> (f64, f64) {
+    let n = x.len().max(1) as f64;
+    let m = x.iter().sum::<f64>() / n;
+    let v = x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n;
+    (m, v.sqrt().max(1e-300))
+}
+
+fn diff(x: &[f64]) -> Vec<f64> {
+    x.windows(2).map(|w| w[1] - w[0]).collect()
+}
+
+impl Scales {
+    /// The scales of `train`.
+    pub fn of(train: &Record) -> Scales {
+        let (y_center, y_scale) = mean_std(&train.y);
+        let (u_center, u_scale) = mean_std(&train.u);
+        Scales {
+            y_center,
+            y_scale,
+            dy_scale: mean_std(&diff(&train.y)).1,
+            u_center,
+            u_scale,
+            du_scale: mean_std(&diff(&train.u)).1,
+            t0_s: train.t0_s,
+            span_s: (train.len() as f64 * train.dt_s).max(train.dt_s),
+        }
+    }
+}
+
+/// How the input reaches the linear dynamics (physical units of u).
+#[derive(Debug, Clone, PartialEq)]
+pub enum InputMap {
+    /// v = u.
+    Identity,
+    /// v = clamp(u, lo, hi).
+    Saturation {
+        /// Lower limit.
+        lo: f64,
+        /// Upper limit.
+        hi: f64,
+    },
+    /// v = 0 within `width` of `center`, else u shifted towards it by `width`.
+    DeadZone {
+        /// Centre of the dead band.
+        center: f64,
+        /// Half-width of the dead band.
+        width: f64,
+    },
+    /// Play operator of half-width `width` (mechanical backlash).
+    Backlash {
+        /// Half-width of the play.
+        width: f64,
+    },
+    /// First-order lag v_k = pole·v_{k-1} + (1 − pole)·u_k.
+    Lag {
+        /// Discrete pole, 0 ≤ pole < 1.
+        pole: f64,
+    },
+    /// v = step·round(u/step).
+    Quantization {
+        /// Quantization step.
+        step: f64,
+    },
+}
+
+/// Play (backlash) operator step: the output follows the input once it leaves ±`r` around it.
+pub fn play(state: f64, x: f64, r: f64) -> f64 {
+    state.clamp(x - r, x + r)
+}
+
+impl InputMap {
+    /// The transformed input.
+    pub fn apply(&self, u: &[f64]) -> Vec<f64> {
+        match *self {
+            InputMap::Identity => u.to_vec(),
+            InputMap::Saturation { lo, hi } => u.iter().map(|&x| x.clamp(lo, hi)).collect(),
+            InputMap::DeadZone { center, width } => u
+                .iter()
+                .map(|&x| {
+                    let d = x - center;
+                    d.signum() * (d.abs() - width).max(0.0)
+                })
+                .collect(),
+            InputMap::Backlash { width } => scan(u, |s, x| play(s, x, width)),
+            InputMap::Lag { pole } => scan(u, |s, x| pole * s + (1.0 - pole) * x),
+            InputMap::Quantization { step } => {
+                u.iter().map(|&x| step * (x / step).round()).collect()
+            }
+        }
+    }
+}
+
+/// Run a first-order recursion `s_k = f(s_{k-1}, x_k)` from `s = x_0`.
+fn scan(x: &[f64], mut f: impl FnMut(f64, f64) -> f64) -> Vec<f64> {
+    let mut s = x.first().copied().unwrap_or(0.0);
+    x.iter()
+        .map(|&v| {
+            s = f(s, v);
+            s
+        })
+        .collect()
+}
+
+/// Extra regressor signals computed from the input and time alone.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Exogenous {
+    /// Prandtl–Ishlinskii bank: play operators of the scaled input with thresholds
+    /// (units of the input's standard deviation), widened by `rate_gain`·|Δu|/σ(Δu).
+    PlayBank {
+        /// Thresholds, scaled units.
+        thresholds: Vec<f64>,
+        /// Rate dependence of the thresholds (0: rate independent).
+        rate_gain: f64,
+    },
+    /// Slow first-order memory of the input (creep): s_k = pole·s_{k-1} + (1 − pole)·u_k.
+    SlowFilter {
+        /// Discrete pole, close to 1.
+        pole: f64,
+    },
+    /// Linear trend in time over the training span (drift).
+    Trend,
+}
+
+impl Exogenous {
+    fn width(&self) -> usize {
+        match self {
+            Exogenous::PlayBank { thresholds, .. } => thresholds.len(),
+            Exogenous::SlowFilter { .. } | Exogenous::Trend => 1,
+        }
+    }
+
+    /// Its signals over `rec` (one vector per signal).
+    fn series(&self, rec: &Record, u: &[f64], s: &Scales) -> Vec<Vec<f64>> {
+        let scaled: Vec<f64> = u.iter().map(|x| (x - s.u_center) / s.u_scale).collect();
+        match self {
+            Exogenous::PlayBank {
+                thresholds,
+                rate_gain,
+            } => thresholds
+                .iter()
+                .map(|&r| {
+                    let mut prev = scaled.first().copied().unwrap_or(0.0);
+                    scan(&scaled, |st, x| {
+                        let rate = (x - prev).abs() * s.u_scale / s.du_scale;
+                        prev = x;
+                        play(st, x, r * (1.0 + rate_gain * rate))
+                    })
+                })
+                .collect(),
+            Exogenous::SlowFilter { pole } => {
+                vec![scan(&scaled, |st, x| pole * st + (1.0 - pole) * x)]
+            }
+            Exogenous::Trend => vec![(0..rec.len())
+                .map(|k| (rec.t0_s + k as f64 * rec.dt_s - s.t0_s) / s.span_s)
+                .collect()],
+        }
+    }
+}
+
+/// Features of the output history, entering at lags 1..=`lags`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Feedback {
+    /// Cubic stiffness: ((y − ȳ)/σ_y)³.
+    Cubic,
+    /// Coulomb friction: smooth sign of the output (a velocity) or of its rate (a position).
+    Sign {
+        /// Use the output's per-sample change instead of the output.
+        rate: bool,
+    },
+    /// Stribeck friction: sign and sign·exp(−(x/vs)²) of the output or its rate.
+    Stribeck {
+        /// Use the output's per-sample change.
+        rate: bool,
+        /// Stribeck velocity, scaled units.
+        vs: f64,
+    },
+    /// Prandtl–Ishlinskii bank on the scaled, centred output (hysteresis in the feedback path).
+    PlayBank {
+        /// Thresholds, units of σ_y.
+        thresholds: Vec<f64>,
+    },
+    /// All monomials of degree 2 and 3 in (y_k, y_{k-1}, v_k), scaled: a generic NARX.
+    Polynomial,
+}
+
+/// Width of the smooth sign, in scaled units: small against the signal, wide against one count.
+const SIGN_WIDTH: f64 = 0.02;
+
+fn smooth_sign(x: f64) -> f64 {
+    (x / SIGN_WIDTH).tanh()
+}
+
+/// Sequential state of a feedback feature.
+#[derive(Debug, Clone)]
+struct FeedbackState {
+    plays: Vec<f64>,
+    started: bool,
+}
+
+impl Feedback {
+    fn width(&self) -> usize {
+        match self {
+            Feedback::Cubic | Feedback::Sign { .. } => 1,
+            Feedback::Stribeck { .. } => 2,
+            Feedback::PlayBank { thresholds } => thresholds.len(),
+            Feedback::Polynomial => 16,
+        }
+    }
+
+    fn state(&self) -> FeedbackState {
+        FeedbackState {
+            plays: vec![0.0; self.width()],
+            started: false,
+        }
+    }
+
+    /// Features of time k from y_k, y_{k-1} and v_k, appended to `out`.
+    fn step(
+        &self,
+        st: &mut FeedbackState,
+        y: f64,
+        y_prev: f64,
+        v: f64,
+        s: &Scales,
+        out: &mut Vec<f64>,
+    ) {
+        let yc = (y - s.y_center) / s.y_scale;
+        let motion = |rate: bool| {
+            if rate {
+                (y - y_prev) / s.dy_scale
+            } else {
+                y / s.y_scale
+            }
+        };
+        match self {
+            Feedback::Cubic => out.push(yc * yc * yc),
+            Feedback::Sign { rate } => out.push(smooth_sign(motion(*rate))),
+            Feedback::Stribeck { rate, vs } => {
+                let x = motion(*rate);
+                let sg = smooth_sign(x);
+                out.push(sg);
+                out.push(sg * (-(x / vs) * (x / vs)).exp());
+            }
+            Feedback::PlayBank { thresholds } => {
+                if !st.started {
+                    st.plays.iter_mut().for_each(|p| *p = yc);
+                }
+                for (p, &r) in st.plays.iter_mut().zip(thresholds) {
+                    *p = play(*p, yc, r);
+                    out.push(*p);
+                }
+            }
+            Feedback::Polynomial => {
+                let z = [
+                    yc,
+                    (y_prev - s.y_center) / s.y_scale,
+                    (v - s.u_center) / s.u_scale,
+                ];
+                for i in 0..3 {
+                    for j in i..3 {
+                        out.push(z[i] * z[j]);
+                        for zk in &z[j..] {
+                            out.push(z[i] * z[j] * zk);
+                        }
+                    }
+                }
+            }
+        }
+        st.started = true;
+    }
+}
+
+/// The output clip (a tank that overflows, an amplifier at its rail).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OutputMap {
+    /// ŷ as computed.
+    Identity,
+    /// ŷ clamped to [lo, hi]; the clamped value is the state that feeds back.
+    Clip {
+        /// Lower limit, unit of y.
+        lo: f64,
+        /// Upper limit, unit of y.
+        hi: f64,
+    },
+}
+
+/// The structure of a model: orders, delay and effect terms.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Structure {
+    /// Output lags (poles).
+    pub na: usize,
+    /// Input taps.
+    pub nb: usize,
+    /// Input delay in samples (1 for a strictly proper sampled system).
+    pub delay: usize,
+    /// Input effect.
+    pub input: InputMap,
+    /// Extra input/time signals.
+    pub exogenous: Vec<Exogenous>,
+    /// Output-history features and the number of their lags.
+    pub feedback: Option<(Feedback, usize)>,
+    /// Output clip.
+    pub output: OutputMap,
+    /// Constant term (an offset the nominal may lack).
+    pub bias: bool,
+}
+
+impl Structure {
+    /// A linear structure of order `n` with delay `delay` and a constant term.
+    pub fn linear(na: usize, nb: usize, delay: usize) -> Structure {
+        Structure {
+            na,
+            nb,
+            delay,
+            input: InputMap::Identity,
+            exogenous: Vec::new(),
+            feedback: None,
+            output: OutputMap::Identity,
+            bias: true,
+        }
+    }
+
+    /// Number of linear coefficients.
+    pub fn n_coefficients(&self) -> usize {
+        self.na
+            + self.nb
+            + self.feedback.as_ref().map_or(0, |(f, l)| f.width() * l)
+            + self.exogenous.iter().map(Exogenous::width).sum::<usize>()
+            + usize::from(self.bias)
+    }
+
+    /// First sample index whose regressors are all defined.
+    fn start(&self) -> usize {
+        let fb = self.feedback.as_ref().map_or(0, |(_, l)| *l);
+        self.na.max(self.delay + self.nb.max(1) - 1).max(fb).max(1)
+    }
+}
+
+/// Signals a record gives the regression once the structure is known.
+struct Signals {
+    v: Vec<f64>,
+    exo: Vec<Vec<f64>>,
+    /// The constant regressor (ones, or ones filtered like the rest).
+    constant: Vec<f64>,
+}
+
+/// Filter the `stride` interleaved channels of `x` in place by 1/A(q⁻¹), `a[0] = 1`.
+fn inverse_filter(a: &[f64], x: &mut [f64], stride: usize) {
+    for k in 0..x.len() {
+        let lag_max = (k / stride).min(a.len() - 1);
+        let mut acc = x[k];
+        for (i, ai) in a.iter().enumerate().take(lag_max + 1).skip(1) {
+            acc -= ai * x[k - i * stride];
+        }
+        x[k] = acc;
+    }
+}
+
+/// Output-history features of the structure, kept while y is produced sample by sample.
+struct FeatureTrack<'a> {
+    def: Option<(&'a Feedback, usize)>,
+    state: Option<FeedbackState>,
+    /// `values[k]`: the features of time k, flattened.
+    values: Vec<f64>,
+    width: usize,
+    scratch: Vec<f64>,
+}
+
+impl<'a> FeatureTrack<'a> {
+    fn new(structure: &'a Structure, n: usize) -> Self {
+        let def = structure.feedback.as_ref().map(|(f, l)| (f, *l));
+        let width = def.map_or(0, |(f, _)| f.width());
+        Self {
+            state: def.map(|(f, _)| f.state()),
+            def,
+            values: Vec::with_capacity(width * n),
+            width,
+            scratch: Vec::with_capacity(width),
+        }
+    }
+
+    fn push(&mut self, y: f64, y_prev: f64, v: f64, s: &Scales) {
+        if let (Some((f, _)), Some(st)) = (self.def, self.state.as_mut()) {
+            self.scratch.clear();
+            f.step(st, y, y_prev, v, s, &mut self.scratch);
+            self.values.extend_from_slice(&self.scratch);
+        }
+    }
+}
+
+/// A fitted (or given) model: structure, coefficients, scales.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// Its structure.
+    pub structure: Structure,
+    /// Coefficients in regressor order: a, b, feedback features by lag, exogenous, bias.
+    pub theta: Vec<f64>,
+    /// Scales of the training data.
+    pub scales: Scales,
+}
+
+/// A least-squares solution and what it says about its own uncertainty.
+#[derive(Debug, Clone)]
+pub struct LsFit {
+    /// Coefficients.
+    pub theta: Vec<f64>,
+    /// Their standard deviations (from the residual variance and (XᵀX)⁻¹).
+    pub std: Vec<f64>,
+}
+
+impl Structure {
+    fn signals(&self, rec: &Record, s: &Scales) -> Signals {
+        let v = self.input.apply(&rec.u);
+        let exo = self
+            .exogenous
+            .iter()
+            .flat_map(|e| e.series(rec, &v, s))
+            .collect();
+        let constant = if self.bias {
+            vec![1.0; rec.len()]
+        } else {
+            Vec::new()
+        };
+        Signals { v, exo, constant }
+    }
+
+    /// Regressors of time k into `row`, from the output history `y[..k]` and features.
+    fn row(&self, k: usize, y: &[f64], sig: &Signals, feats: &FeatureTrack, row: &mut Vec<f64>) {
+        row.clear();
+        for i in 1..=self.na {
+            row.push(y[k - i]);
+        }
+        for j in 0..self.nb {
+            row.push(sig.v[k - self.delay - j]);
+        }
+        if let Some((_, lags)) = feats.def {
+            for l in 1..=lags {
+                let at = (k - l) * feats.width;
+                row.extend_from_slice(&feats.values[at..at + feats.width]);
+            }
+        }
+        for e in &sig.exo {
+            row.push(e[k]);
+        }
+        if self.bias {
+            row.push(sig.constant[k]);
+        }
+    }
+
+    /// Least squares of `rec.y` on its regressors; with `prefilter` = A(q⁻¹) (leading 1) every
+    /// signal is first filtered by 1/A (a Steiglitz–McBride pass towards the output-error fit).
+    fn least_squares(&self, rec: &Record, s: &Scales, prefilter: Option<&[f64]>) -> Option<LsFit> {
+        let mut sig = self.signals(rec, s);
+        let n = rec.len();
+        let mut feats = FeatureTrack::new(self, n);
+        for k in 0..n {
+            feats.push(rec.y[k], rec.y[k.saturating_sub(1)], sig.v[k], s);
+        }
+        let mut target = rec.y.clone();
+        if let Some(a) = prefilter {
+            inverse_filter(a, &mut target, 1);
+            inverse_filter(a, &mut sig.v, 1);
+            for e in &mut sig.exo {
+                inverse_filter(a, e, 1);
+            }
+            inverse_filter(a, &mut feats.values, feats.width.max(1));
+            if target.iter().chain(&sig.v).any(|v| !v.is_finite()) {
+                return None;
+            }
+        }
+        if let Some(a) = prefilter {
+            inverse_filter(a, &mut sig.constant, 1);
+        }
+        let history = &target;
+        let p = self.n_coefficients();
+        let mut xtx = DMatrix::<f64>::zeros(p, p);
+        let mut xty = DVector::<f64>::zeros(p);
+        let mut row = Vec::with_capacity(p);
+        // Samples at the clip are explained by the clip, not by the dynamics.
+        let used: Vec<usize> = (self.start()..n)
+            .filter(|&k| match self.output {
+                OutputMap::Clip { lo, hi } => {
+                    let margin = 1e-3 * (hi - lo).abs();
+                    rec.y[k] < hi - margin && rec.y[k] > lo + margin
+                }
+                OutputMap::Identity => true,
+            })
+            .collect();
+        let rows = used.len();
+        for &k in &used {
+            self.row(k, history, &sig, &feats, &mut row);
+            for i in 0..p {
+                let ri = row[i];
+                xty[i] += ri * target[k];
+                for j in 0..=i {
+                    xtx[(i, j)] += ri * row[j];
+                }
+            }
+        }
+        if rows <= p {
+            return None;
+        }
+        for i in 0..p {
+            for j in 0..i {
+                xtx[(j, i)] = xtx[(i, j)];
+            }
+        }
+        // Column scaling and a tiny ridge keep the solve well conditioned across units.
+        let d: Vec<f64> = (0..p).map(|i| xtx[(i, i)].sqrt().max(1e-300)).collect();
+        let mut a = xtx.clone();
+        for i in 0..p {
+            for j in 0..p {
+                a[(i, j)] /= d[i] * d[j];
+            }
+            a[(i, i)] += 1e-10;
+        }
+        let b = DVector::from_iterator(p, (0..p).map(|i| xty[i] / d[i]));
+        let chol = a.cholesky()?;
+        let z = chol.solve(&b);
+        let theta: Vec<f64> = (0..p).map(|i| z[i] / d[i]).collect();
+        if theta.iter().any(|t| !t.is_finite()) {
+            return None;
+        }
+        // Residual variance: yᵀy − θᵀXᵀy over the rows used.
+        let mut rss = 0.0;
+        for &k in &used {
+            self.row(k, history, &sig, &feats, &mut row);
+            let e = target[k] - row.iter().zip(&theta).map(|(r, t)| r * t).sum::<f64>();
+            rss += e * e;
+        }
+        let sigma2 = rss / (rows - p) as f64;
+        let inv = chol.inverse();
+        let std = (0..p)
+            .map(|i| (sigma2 * inv[(i, i)]).max(0.0).sqrt() / d[i])
+            .collect();
+        Some(LsFit { theta, std })
+    }
+}
+
+/// Largest |ŷ − ȳ| a free run may reach, in training standard deviations, before it counts as
+/// diverged.
+const DIVERGED_SCALES: f64 = 1e3;
+
+impl Model {
+    /// Free-run simulation over `rec` (the first samples take the measured output as initial
+    /// condition). `None` when the run diverges.
+    pub fn simulate(&self, rec: &Record) -> Option<Vec<f64>> {
+        let st = &self.structure;
+        let s = &self.scales;
+        let sig = st.signals(rec, s);
+        let n = rec.len();
+        let start = st.start().min(n);
+        let mut y = Vec::with_capacity(n);
+        let mut feats = FeatureTrack::new(st, n);
+        for k in 0..start {
+            y.push(rec.y[k]);
+            feats.push(rec.y[k], rec.y[k.saturating_sub(1)], sig.v[k], s);
+        }
+        let mut row = Vec::with_capacity(self.theta.len());
+        let limit = DIVERGED_SCALES * s.y_scale;
+        for k in start..n {
+            st.row(k, &y, &sig, &feats, &mut row);
+            let mut yk: f64 = row.iter().zip(&self.theta).map(|(r, t)| r * t).sum();
+            if let OutputMap::Clip { lo, hi } = st.output {
+                yk = yk.clamp(lo, hi);
+            }
+            if !yk.is_finite() || (yk - s.y_center).abs() > limit {
+                return None;
+            }
+            y.push(yk);
+            feats.push(yk, y[k - 1], sig.v[k], s);
+        }
+        Some(y)
+    }
+
+    /// Free-run RMS error over `rec` (∞ when the run diverges).
+    pub fn rms_error(&self, rec: &Record) -> f64 {
+        self.simulate(rec)
+            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &rec.y))
+    }
+}
+
+/// RMS of a − b.
+pub fn rms_diff(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len()).max(1) as f64;
+    (a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>() / n).sqrt()
+}
+
+/// A fit and its free-run training error.
+#[derive(Debug, Clone)]
+pub struct Fitted {
+    /// The model.
+    pub model: Model,
+    /// Coefficient standard deviations.
+    pub std: Vec<f64>,
+    /// Free-run RMS error on the training part.
+    pub train_rms: f64,
+}
+
+/// Steiglitz–McBride passes after the equation-error solve.
+const REFINE_PASSES: usize = 8;
+
+/// Fit `structure` on `train`: equation-error least squares, then (when `refine`) Steiglitz–McBride
+/// passes; the pass with the lowest free-run
+/// training error is kept.
+pub fn fit(structure: &Structure, train: &Record, scales: &Scales, refine: bool) -> Option<Fitted> {
+    let ls = structure.least_squares(train, scales, None)?;
+    let mut best = Fitted {
+        model: Model {
+            structure: structure.clone(),
+            theta: ls.theta,
+            scales: *scales,
+        },
+        std: ls.std,
+        train_rms: f64::INFINITY,
+    };
+    best.train_rms = best.model.rms_error(train);
+    if !refine {
+        return Some(best);
+    }
+    // Each pass filters by the denominator of the previous one; the best pass is kept.
+    let mut theta = best.model.theta.clone();
+    for _ in 0..REFINE_PASSES {
+        let a: Vec<f64> = std::iter::once(1.0)
+            .chain(theta[..structure.na].iter().map(|t| -t))
+            .collect();
+        let Some(ls) = structure.least_squares(train, scales, Some(&a)) else {
+            break;
+        };
+        theta = ls.theta.clone();
+        let model = Model {
+            structure: structure.clone(),
+            theta: ls.theta,
+            scales: *scales,
+        };
+        let rms = model.rms_error(train);
+        if rms < best.train_rms {
+            best = Fitted {
+                model,
+                std: ls.std,
+                train_rms: rms,
+            };
+        }
+    }
+    Some(best)
+}

@@ -1,0 +1,254 @@
+//! Nominal models: a transfer function from TOML (continuous, discretised exactly under a
+//! zero-order hold, or discrete), or `linear`, fitted by the tool with its order chosen on
+//! validation error.
+
+use super::data::Record;
+use super::model::{fit, Model, Scales, Structure};
+use nalgebra::DMatrix;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// What is wrong with a nominal model file.
+#[derive(Debug, thiserror::Error)]
+pub enum NominalError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating-system error.
+        source: std::io::Error,
+    },
+    /// The TOML does not parse or lacks a field.
+    #[error("{path}:{line}:{column}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What the parser says.
+        message: String,
+    },
+    /// A field has a value the model cannot have.
+    #[error("{path}: field `{field}`: {message}")]
+    Field {
+        /// The file.
+        path: PathBuf,
+        /// The field.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The nominal's free run diverges on the data (an unstable or integrating plant).
+    #[error("{0}: the nominal's free run diverges on the data; an unstable or integrating plant needs the loop it was recorded in (reference and controller), which this diagnosis does not simulate: record an open-loop stable output (e.g. velocity instead of position)")]
+    Diverges(String),
+    /// No linear model could be fitted.
+    #[error("{0}: no stable linear model fits the training part")]
+    NoFit(String),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TransferFunctionToml {
+    kind: String,
+    num: Vec<f64>,
+    den: Vec<f64>,
+    dt: Option<f64>,
+}
+
+/// A discrete transfer function in powers of z⁻¹: `num[0] + num[1] z⁻¹ + …` over `1 + den[1] z⁻¹ + …`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiscreteTf {
+    /// Numerator coefficients, powers of z⁻¹ from 0.
+    pub num: Vec<f64>,
+    /// Denominator coefficients, `den[0] = 1`.
+    pub den: Vec<f64>,
+}
+
+/// Characteristic polynomial coefficients (descending, leading 1) of a square matrix
+/// (Faddeev–LeVerrier: exact for the small orders of a nominal).
+fn char_poly(a: &DMatrix<f64>) -> Vec<f64> {
+    let n = a.nrows();
+    let mut c = vec![1.0];
+    let mut m = DMatrix::<f64>::zeros(n, n);
+    for k in 1..=n {
+        m = a * &m + DMatrix::<f64>::identity(n, n) * c[k - 1];
+        let ck = -(a * &m).trace() / k as f64;
+        c.push(ck);
+    }
+    c
+}
+
+/// Exact zero-order-hold discretisation of the continuous `num(s)/den(s)` (descending powers of s,
+/// proper) at period `dt_s`.
+pub fn zoh_discretise(num: &[f64], den: &[f64], dt_s: f64) -> Result<DiscreteTf, String> {
+    let lead = *den.first().ok_or("`den` is empty")?;
+    if lead == 0.0 {
+        return Err("leading `den` coefficient is 0".into());
+    }
+    let n = den.len() - 1;
+    if num.len() > den.len() {
+        return Err(format!(
+            "improper: numerator degree {} above denominator degree {n}",
+            num.len() - 1
+        ));
+    }
+    let a: Vec<f64> = den.iter().map(|v| v / lead).collect();
+    let mut b = vec![0.0; den.len() - num.len()];
+    b.extend(num.iter().map(|v| v / lead));
+    if n == 0 {
+        return Ok(DiscreteTf {
+            num: vec![b[0]],
+            den: vec![1.0],
+        });
+    }
+    // Controllable canonical form of the strictly proper part plus the feedthrough.
+    let d = b[0];
+    let c: Vec<f64> = (1..=n).map(|i| b[i] - d * a[i]).collect();
+    let mut big = DMatrix::<f64>::zeros(n + 1, n + 1);
+    for j in 0..n {
+        big[(0, j)] = -a[j + 1] * dt_s;
+    }
+    for i in 1..n {
+        big[(i, i - 1)] = dt_s;
+    }
+    big[(0, n)] = dt_s;
+    let e = big.exp();
+    let ad = e.view((0, 0), (n, n)).into_owned();
+    let bd = e.view((0, n), (n, 1)).into_owned();
+    let cd = DMatrix::from_row_slice(1, n, &c);
+    let den_z = char_poly(&ad);
+    // Markov parameters h_0 = d, h_k = C Ad^{k-1} Bd; numerator = den * h truncated at order n.
+    let mut h = vec![d];
+    let mut x = bd;
+    for _ in 1..=n {
+        h.push((&cd * &x)[(0, 0)]);
+        x = &ad * x;
+    }
+    let num_z = (0..=n)
+        .map(|k| (0..=k).map(|i| den_z[i] * h[k - i]).sum())
+        .collect();
+    Ok(DiscreteTf {
+        num: num_z,
+        den: den_z,
+    })
+}
+
+/// Read a `kind = "transfer_function"` TOML and discretise it at `dt_s`.
+pub fn read_transfer_function(path: &Path, dt_s: f64) -> Result<DiscreteTf, NominalError> {
+    let text = std::fs::read_to_string(path).map_err(|source| NominalError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let parsed: TransferFunctionToml = toml::from_str(&text).map_err(|e| {
+        let (line, column) = e.span().map_or((1, 1), |s| line_column(&text, s.start));
+        NominalError::Parse {
+            path: path.to_owned(),
+            line,
+            column,
+            message: e.message().to_owned(),
+        }
+    })?;
+    let field = |field: &str, message: String| NominalError::Field {
+        path: path.to_owned(),
+        field: field.into(),
+        message,
+    };
+    if parsed.kind != "transfer_function" {
+        return Err(field(
+            "kind",
+            format!(
+                "`{}` is not supported here; use \"transfer_function\" or `--nominal linear`",
+                parsed.kind
+            ),
+        ));
+    }
+    for (name, v) in [("num", &parsed.num), ("den", &parsed.den)] {
+        if v.is_empty() || v.iter().any(|x| !x.is_finite()) {
+            return Err(field(
+                name,
+                "must be a non-empty list of finite numbers".into(),
+            ));
+        }
+    }
+    match parsed.dt {
+        Some(dt) => {
+            if ((dt - dt_s) / dt_s).abs() > 1e-3 {
+                return Err(field(
+                    "dt",
+                    format!("{dt} s, but the data are sampled every {dt_s} s"),
+                ));
+            }
+            if parsed.den[0] == 0.0 {
+                return Err(field("den", "den[0] must not be 0".into()));
+            }
+            let d0 = parsed.den[0];
+            Ok(DiscreteTf {
+                num: parsed.num.iter().map(|v| v / d0).collect(),
+                den: parsed.den.iter().map(|v| v / d0).collect(),
+            })
+        }
+        None => zoh_discretise(&parsed.num, &parsed.den, dt_s).map_err(|m| field("den", m)),
+    }
+}
+
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+/// The nominal as a model of the common family (no constant term: the user's model has none).
+pub fn tf_model(tf: &DiscreteTf, scales: &Scales) -> Model {
+    let delay = tf.num.iter().position(|v| *v != 0.0).unwrap_or(0);
+    let nb = tf.num.len().saturating_sub(delay).max(1);
+    let na = tf.den.len() - 1;
+    let mut structure = Structure::linear(na, nb, delay);
+    structure.bias = false;
+    let mut theta: Vec<f64> = tf.den[1..].iter().map(|a| -a).collect();
+    theta.extend((0..nb).map(|j| tf.num.get(delay + j).copied().unwrap_or(0.0)));
+    Model {
+        structure,
+        theta,
+        scales: *scales,
+    }
+}
+
+/// Highest order the `linear` nominal tries.
+pub const MAX_LINEAR_ORDER: usize = 6;
+
+/// Fraction of the training part that validates the order choice.
+const VALIDATION_FRACTION: f64 = 0.25;
+
+/// Relative validation error within which the lower order is preferred.
+const ORDER_TOLERANCE: f64 = 0.02;
+
+/// Fit the `linear` nominal: orders 1..=6 fitted on the first 75 % of `train`, the one with the
+/// lowest free-run validation error on the rest (the lowest order within 2 % of it) refitted on
+/// all of `train`. Returns the model and the chosen order.
+pub fn fit_linear(train: &Record, scales: &Scales) -> Result<(Model, usize), NominalError> {
+    let cut = ((1.0 - VALIDATION_FRACTION) * train.len() as f64) as usize;
+    let (est, val) = (train.slice(0..cut), train.slice(cut..train.len()));
+    let scores: Vec<(usize, f64)> = (1..=MAX_LINEAR_ORDER)
+        .map(|n| {
+            let s = Structure::linear(n, n, 1);
+            let v = fit(&s, &est, scales, true).map_or(f64::INFINITY, |f| f.model.rms_error(&val));
+            (n, v)
+        })
+        .collect();
+    let best = scores.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+    if !best.is_finite() {
+        return Err(NominalError::NoFit(train.name.clone()));
+    }
+    let order = scores
+        .iter()
+        .find(|s| s.1 <= best * (1.0 + ORDER_TOLERANCE))
+        .map_or(1, |s| s.0);
+    let fitted = fit(&Structure::linear(order, order, 1), train, scales, true)
+        .filter(|f| f.train_rms.is_finite())
+        .ok_or_else(|| NominalError::NoFit(train.name.clone()))?;
+    Ok((fitted.model, order))
+}

@@ -1,0 +1,119 @@
+//! The diagnosis engine end to end on synthetic records with a known effect.
+
+use plantlab_host::diagnose::data::Record;
+use plantlab_host::diagnose::nominal::{zoh_discretise, DiscreteTf};
+use plantlab_host::diagnose::{diagnose, NominalSpec, SCHEMA};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const DT_S: f64 = 1e-3;
+
+/// The plant: 400 rad/s, ζ = 0.3, unit DC gain.
+fn plant() -> DiscreteTf {
+    zoh_discretise(&[160_000.0], &[1.0, 240.0, 160_000.0], DT_S).unwrap()
+}
+
+/// Random steps held 20–80 samples, amplitude ±1.
+fn excitation(n: usize, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut u = Vec::with_capacity(n);
+    while u.len() < n {
+        let level: f64 = rng.gen_range(-1.0..1.0);
+        let hold = rng.gen_range(20..80);
+        u.extend(std::iter::repeat_n(level, hold));
+    }
+    u.truncate(n);
+    u
+}
+
+/// Simulate `tf` with the input mapped by `input` and output noise of RMS `noise`.
+fn record(tf: &DiscreteTf, u: &[f64], input: impl Fn(f64) -> f64, noise: f64, seed: u64) -> Record {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let v: Vec<f64> = u.iter().map(|&x| input(x)).collect();
+    let mut y = vec![0.0; u.len()];
+    for k in 0..u.len() {
+        let mut acc = 0.0;
+        for (j, b) in tf.num.iter().enumerate() {
+            if k >= j {
+                acc += b * v[k - j];
+            }
+        }
+        for (i, a) in tf.den.iter().enumerate().skip(1) {
+            if k >= i {
+                acc -= a * y[k - i];
+            }
+        }
+        y[k] = acc;
+    }
+    let y = y
+        .iter()
+        .map(|&x| x + noise * (rng.gen::<f64>() - 0.5) * 12f64.sqrt())
+        .collect();
+    Record::new("synthetic", DT_S, u.to_vec(), y)
+}
+
+const N: usize = 4000;
+
+#[test]
+fn clean_plant_with_its_own_model_is_none() {
+    let tf = plant();
+    let real = record(&tf, &excitation(N, 1), |x| x, 0.01, 2);
+    let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
+    assert_eq!(d.schema, SCHEMA);
+    assert_eq!(d.verdict.effect, "none", "{:#?}", d.verdict);
+    assert!((d.gap.rms - 0.01).abs() < 0.002, "gap {}", d.gap.rms);
+}
+
+#[test]
+fn gain_change_is_parameter_mismatch() {
+    let tf = plant();
+    let real = record(&tf, &excitation(N, 3), |x| 1.5 * x, 0.01, 4);
+    let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
+    assert_eq!(
+        d.verdict.effect,
+        "parameter_mismatch",
+        "{:#?} {:?} {:#?}",
+        d.verdict,
+        d.bounds,
+        d.candidates
+            .iter()
+            .map(|c| (&c.effect, c.holdout_rms_after))
+            .collect::<Vec<_>>()
+    );
+    assert!(d.verdict.reduction > 0.8, "{:#?}", d.verdict);
+}
+
+#[test]
+fn input_saturation_is_named_with_its_level() {
+    let tf = plant();
+    let real = record(&tf, &excitation(N, 5), |x| x.clamp(-0.6, 0.6), 0.005, 6);
+    let (d, _) = diagnose(real, None, &NominalSpec::Linear).unwrap();
+    assert_eq!(d.verdict.effect, "saturation", "{:#?}", d.candidates);
+    assert!(d.verdict.reduction > 0.7, "{:#?}", d.verdict);
+    let top = &d.candidates[0];
+    assert!((top.params["upper"] - 0.6).abs() < 0.05, "{:?}", top.params);
+    // The gap sits where the input is large.
+    let near_limits = &d.location.regions[0];
+    assert!(near_limits.share > near_limits.fraction, "{near_limits:?}");
+}
+
+#[test]
+fn zoh_of_a_first_order_lag_is_exact() {
+    let a = 50.0;
+    let tf = zoh_discretise(&[a], &[1.0, a], DT_S).unwrap();
+    let p = (-a * DT_S).exp();
+    assert!((tf.den[1] + p).abs() < 1e-12, "{tf:?}");
+    assert!(
+        tf.num[0].abs() < 1e-12 && (tf.num[1] - (1.0 - p)).abs() < 1e-12,
+        "{tf:?}"
+    );
+}
+
+proptest::proptest! {
+    #[test]
+    fn zoh_keeps_the_dc_gain(k in 0.1f64..10.0, w in 10.0f64..500.0, z in 0.05f64..2.0) {
+        let tf = zoh_discretise(&[k * w * w], &[1.0, 2.0 * z * w, w * w], DT_S).unwrap();
+        let dc = tf.num.iter().sum::<f64>() / tf.den.iter().sum::<f64>();
+        proptest::prop_assert!((dc - k).abs() < 1e-6 * k, "dc {} vs {}", dc, k);
+    }
+}

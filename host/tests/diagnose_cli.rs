@@ -1,0 +1,154 @@
+//! `plantlab diagnose` on the command line: JSON, report, and bad input.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn plantlab(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_plantlab"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("plantlab-diag-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A first-order lag y_k = 0.9 y_{k-1} + 0.1 u_{k-1} driven by a square wave, with a small
+/// deterministic ripple as "noise".
+fn csv() -> String {
+    let mut s = String::from("# plant: synthetic first-order lag\nt,u,y\n");
+    let mut y = 0.0;
+    let mut u_prev = 0.0;
+    for k in 0..600 {
+        let u = if (k / 37) % 2 == 0 { 1.0 } else { -1.0 };
+        y = 0.9 * y + 0.1 * u_prev;
+        u_prev = u;
+        let ripple = 1e-3 * ((k * 7919 % 101) as f64 / 101.0 - 0.5);
+        s += &format!("{},{u},{}\n", k as f64 * 0.01, y + ripple);
+    }
+    s
+}
+
+#[test]
+fn writes_json_and_report() {
+    let dir = scratch("ok");
+    let real = dir.join("real.csv");
+    std::fs::write(&real, csv()).unwrap();
+    let model = dir.join("model.toml");
+    std::fs::write(
+        &model,
+        "kind = \"transfer_function\"\nnum = [10.536]\nden = [1.0, 10.536]\n",
+    )
+    .unwrap();
+    let json = dir.join("d.json");
+    let report = dir.join("report");
+    let (code, out, err) = plantlab(&[
+        "diagnose",
+        "--real",
+        real.to_str().unwrap(),
+        "--nominal",
+        model.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("verdict: none"), "{out}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["schema"], "plantlab.diagnosis/1");
+    for key in ["time_segments", "bands", "regions"] {
+        assert!(
+            v["where"][key].as_array().is_some_and(|a| !a.is_empty()),
+            "{key}"
+        );
+    }
+    let first = &v["candidates"][0];
+    for key in [
+        "effect",
+        "params",
+        "holdout_rms_after",
+        "reduction",
+        "delta_bic",
+        "confidence",
+    ] {
+        assert!(!first[key].is_null(), "{key}");
+    }
+    for f in [
+        "report.md",
+        "fit.svg",
+        "residual_spectrum.svg",
+        "residual_vs_region.svg",
+        "gap_by_region.svg",
+    ] {
+        assert!(report.join(f).is_file(), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn bad_input_says_where_and_writes_nothing() {
+    let dir = scratch("bad");
+    let json = dir.join("d.json");
+    let report = dir.join("report");
+    let run = |real: &PathBuf, nominal: &str| {
+        plantlab(&[
+            "diagnose",
+            "--real",
+            real.to_str().unwrap(),
+            "--nominal",
+            nominal,
+            "--json",
+            json.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ])
+    };
+    let real = dir.join("real.csv");
+    let mut text = csv();
+    text = text.replacen("0.05,1,", "0.05,1x,", 1);
+    std::fs::write(&real, &text).unwrap();
+    let (code, _, err) = run(&real, "linear");
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("real.csv:8:6: `1x` is not a finite number"),
+        "{err}"
+    );
+
+    std::fs::write(&real, csv().replacen("0.05,", "0.01,", 1)).unwrap();
+    let (code, _, err) = run(&real, "linear");
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("real.csv:8: column `t` does not increase"),
+        "{err}"
+    );
+
+    std::fs::write(&real, csv().lines().take(50).collect::<Vec<_>>().join("\n")).unwrap();
+    let (code, _, err) = run(&real, "linear");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("samples, at least"), "{err}");
+
+    std::fs::write(&real, csv()).unwrap();
+    let model = dir.join("model.toml");
+    std::fs::write(
+        &model,
+        "kind = \"transfer_function\"\nnum = [1.0\nden = [1.0, 2.0]\n",
+    )
+    .unwrap();
+    let (code, _, err) = run(&real, model.to_str().unwrap());
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("model.toml:3:1: invalid array"), "{err}");
+
+    assert!(!json.exists() && !report.exists(), "nothing half-written");
+    let _ = std::fs::remove_dir_all(dir);
+}
