@@ -165,6 +165,41 @@ fn echo_ceiling(round_trips: usize, frame: &[u8]) -> Result<f64, LinkError> {
     Ok(round_trips as f64 / start.elapsed().as_secs_f64())
 }
 
+/// Wall time of one diagnosis (linear nominal, every candidate) of a record of `samples`: a
+/// 400 rad/s, ζ = 0.3 plant at 1 kHz behind an input saturation, driven by pseudo-random steps,
+/// with output noise.
+pub fn diagnose_seconds(samples: usize) -> anyhow::Result<f64> {
+    use crate::diagnose::{data::Record, diagnose, nominal::zoh_discretise, NominalSpec};
+    let dt_s = 1e-3;
+    let tf =
+        zoh_discretise(&[160_000.0], &[1.0, 240.0, 160_000.0], dt_s).map_err(anyhow::Error::msg)?;
+    // A linear congruential sequence: reproducible levels and hold times without a generator crate.
+    let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut u = Vec::with_capacity(samples);
+    while u.len() < samples {
+        let level = 2.0 * next() - 1.0;
+        let hold = 20 + (next() * 60.0) as usize;
+        u.extend(std::iter::repeat_n(level, hold));
+    }
+    u.truncate(samples);
+    let v: Vec<f64> = u.iter().map(|x| x.clamp(-0.6, 0.6)).collect();
+    let y = tf
+        .simulate(&v)
+        .into_iter()
+        .map(|y| y + 0.01 * (next() - 0.5))
+        .collect();
+    let record = Record::new("bench", dt_s, u, y);
+    let start = Instant::now();
+    diagnose(record, None, &NominalSpec::Linear)?;
+    Ok(start.elapsed().as_secs_f64())
+}
+
 /// Run the benchmarks; `note` receives progress and skip notices.
 pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Result<Vec<Figure>> {
     let (sensor, actuate) = piezo_wire_frames();
@@ -187,6 +222,13 @@ pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Res
         "firmware_host_step_ns",
         inproc.median_cost() as f64,
         "ns (median, in-process law step)",
+    ));
+
+    note("diagnosis of a 25,000-sample record, every candidate …");
+    figures.push(Figure::new(
+        "diagnose_25k_s",
+        diagnose_seconds(25_000)?,
+        "s",
     ));
 
     if opts.no_qemu {

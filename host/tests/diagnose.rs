@@ -30,21 +30,7 @@ fn excitation(n: usize, seed: u64) -> Vec<f64> {
 fn record(tf: &DiscreteTf, u: &[f64], input: impl Fn(f64) -> f64, noise: f64, seed: u64) -> Record {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let v: Vec<f64> = u.iter().map(|&x| input(x)).collect();
-    let mut y = vec![0.0; u.len()];
-    for k in 0..u.len() {
-        let mut acc = 0.0;
-        for (j, b) in tf.num.iter().enumerate() {
-            if k >= j {
-                acc += b * v[k - j];
-            }
-        }
-        for (i, a) in tf.den.iter().enumerate().skip(1) {
-            if k >= i {
-                acc -= a * y[k - i];
-            }
-        }
-        y[k] = acc;
-    }
+    let y = tf.simulate(&v);
     let y = y
         .iter()
         .map(|&x| x + noise * (rng.gen::<f64>() - 0.5) * 12f64.sqrt())

@@ -2,7 +2,9 @@
 //! parameters, and the search that fits them.
 
 use super::data::Record;
-use super::model::{fit, Exogenous, Feedback, Fitted, InputMap, OutputMap, Scales, Structure};
+use super::model::{
+    fit, Exogenous, Feedback, Fitted, InputMap, OutputMap, Scales, Structure, REFINE_PASSES,
+};
 use std::collections::BTreeMap;
 
 /// The named effects a diagnosis can attribute a gap to (the contract's vocabulary, without
@@ -59,6 +61,10 @@ pub const ALL_EFFECTS: [Effect; 14] = [
 
 /// Play operators in a Prandtl–Ishlinskii bank.
 const PLAY_OPERATORS: usize = 5;
+
+/// Width of the smooth sign of the friction terms, in standard deviations of the signal: small
+/// against the motion, wide against a count of the encoder.
+const SIGN_WIDTH: f64 = 0.02;
 
 /// Largest extra input delay searched, samples.
 const MAX_EXTRA_DELAY: usize = 25;
@@ -208,12 +214,19 @@ impl Effect {
                 }
             }
             Effect::CoulombFriction => {
-                s.feedback = Some((Feedback::Sign { rate: variant == 1 }, fb_lags))
+                s.feedback = Some((
+                    Feedback::Sign {
+                        rate: variant == 1,
+                        width: SIGN_WIDTH,
+                    },
+                    fb_lags,
+                ))
             }
             Effect::StribeckFriction => {
                 s.feedback = Some((
                     Feedback::Stribeck {
                         rate: variant == 1,
+                        width: SIGN_WIDTH,
                         vs: log_span(p[0], 0.02, 2.0),
                     },
                     fb_lags,
@@ -227,7 +240,7 @@ impl Effect {
                         rate_gain: p.get(1).map_or(0.0, |g| 4.0 * g),
                     });
                 } else {
-                    s.feedback = Some((Feedback::PlayBank { thresholds: bank }, 1));
+                    s.feedback = Some((Feedback::PlayBank { thresholds: bank }, fb_lags));
                 }
             }
             Effect::Creep => s.exogenous.push(Exogenous::SlowFilter {
@@ -292,7 +305,7 @@ impl Effect {
                 put("sign_gain", v);
                 put("sign_gain_std", sd);
             }
-            (Effect::StribeckFriction, _, _, Some((Feedback::Stribeck { rate, vs }, _)), _) => {
+            (Effect::StribeckFriction, _, _, Some((Feedback::Stribeck { rate, vs, .. }, _)), _) => {
                 let (v, sd) = feedback_sum(2, 0);
                 let (w, wd) = feedback_sum(2, 1);
                 put("sign_gain", v);
@@ -434,12 +447,16 @@ fn nelder_mead(
     simplex.swap_remove(0)
 }
 
+/// Refinement passes of each fit during the parameter search, and of the final fit.
+const SEARCH_PASSES: usize = 1;
+const FINAL_PASSES: usize = REFINE_PASSES;
+
 /// Evaluations of the simplex search after the seed grid.
 const SIMPLEX_EVALS: usize = 24;
 
 /// Fit `effect` on `train`: every variant and a seed grid of its parameters scored by free-run
-/// training error (equation-error fits), a simplex search from the best seed, then the final
-/// fit with simulation-error refinement.
+/// training error (fits with one refinement pass), a simplex search from the best seed, then the final
+/// fit with full refinement.
 pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<EffectFit> {
     let dims = effect.dims();
     let seeds: Vec<Vec<f64>> = match dims {
@@ -456,7 +473,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
         }
     };
     let score = |p: &[f64], v: usize| {
-        fit(&effect.build(ctx, p, v), train, &ctx.scales, false)
+        fit(&effect.build(ctx, p, v), train, &ctx.scales, SEARCH_PASSES)
             .map_or(f64::INFINITY, |f| f.train_rms)
     };
     let mut best: Option<(f64, Vec<f64>, usize)> = None;
@@ -480,7 +497,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
         return None;
     }
     let structure = effect.build(ctx, &p, variant);
-    let fitted = fit(&structure, train, &ctx.scales, true)?;
+    let fitted = fit(&structure, train, &ctx.scales, FINAL_PASSES)?;
     let params = effect.describe(ctx, &fitted);
     Some(EffectFit {
         effect,
@@ -496,10 +513,10 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
 pub fn fit_flexible(ctx: &Context, train: &Record) -> Option<Fitted> {
     let mut s = ctx.base.clone();
     s.feedback = Some((Feedback::Polynomial, 1));
-    fit(&s, train, &ctx.scales, true)
+    fit(&s, train, &ctx.scales, FINAL_PASSES)
 }
 
 /// The nominal's own structure refitted (with a constant term): what recalibration alone gives.
 pub fn fit_recalibrated(ctx: &Context, train: &Record) -> Option<Fitted> {
-    fit(&ctx.base, train, &ctx.scales, true)
+    fit(&ctx.base, train, &ctx.scales, FINAL_PASSES)
 }

@@ -18,7 +18,7 @@ pub mod nominal;
 pub mod report;
 
 use data::{split, DataError, Record};
-use effects::{fit_effect, fit_flexible, fit_recalibrated, Context, Effect, ALL_EFFECTS};
+use effects::{fit_effect, fit_flexible, fit_recalibrated, Context, ALL_EFFECTS};
 use localise::{Localisation, ResidualTests};
 use model::{rms_diff, Model, Scales};
 use nominal::{fit_linear, tf_model, DiscreteTf, NominalError};
@@ -147,6 +147,14 @@ const BEYOND_RECALIBRATION: f64 = 0.8;
 const EXPLAINED_SHARE: f64 = 0.5;
 /// Relative held-out RMS within which the simpler candidate is preferred.
 const PARSIMONY_TOLERANCE: f64 = 0.02;
+/// Share of the simpler effect's remaining gap an extension of it (Stribeck of Coulomb,
+/// rate-dependent of rate-independent hysteresis) must close to be named instead.
+const EXTENSION_GAIN: f64 = 0.35;
+/// Effects that extend another: (extension, the effect it contains).
+const EXTENSIONS: [(&str, &str); 2] = [
+    ("stribeck_friction", "coulomb_friction"),
+    ("rate_dependent_hysteresis", "hysteresis"),
+];
 
 fn bic(rms: f64, n: usize, k: usize) -> f64 {
     let n = n as f64;
@@ -317,6 +325,15 @@ fn rank(scored: &mut [(Candidate, Model)]) {
         .take_while(|c| c.0.holdout_rms_after <= best * (1.0 + PARSIMONY_TOLERANCE))
         .count();
     scored[..near].sort_by_key(|c| c.0.n_params);
+    for (extension, base) in EXTENSIONS {
+        let at = |name: &str| scored.iter().position(|c| c.0.effect == name);
+        if let (Some(e), Some(b)) = (at(extension), at(base)) {
+            let (re, rb) = (scored[e].0.holdout_rms_after, scored[b].0.holdout_rms_after);
+            if e < b && re > (1.0 - EXTENSION_GAIN) * rb {
+                scored[e..=b].rotate_right(1);
+            }
+        }
+    }
 }
 
 /// The verdict from the ranked candidates and the two reference points; fills confidences.
@@ -408,9 +425,4 @@ fn decide(
             flex_red * 100.0
         ),
     }
-}
-
-/// Parse an effect name of the vocabulary (for suites and tests).
-pub fn effect_by_name(name: &str) -> Option<Effect> {
-    ALL_EFFECTS.iter().copied().find(|e| e.name() == name)
 }

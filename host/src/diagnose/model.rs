@@ -9,7 +9,8 @@
 //! operators, polynomial NARX terms), `ψ` are extra input-history or time signals (input-side
 //! hysteresis, creep, drift) and `out` an output clip (overflow). Given the effect's few
 //! continuous parameters, every coefficient enters linearly: one least-squares solve fits them,
-//! then Steiglitz–McBride passes (every signal filtered by the last denominator) refine them
+//! then passes of Steiglitz–McBride (every signal filtered by the last denominator) and
+//! pseudo-linear regression (regressors from the last free run) refine them
 //! towards the output-error fit the judgement is made in.
 
 use super::data::Record;
@@ -167,6 +168,11 @@ impl Exogenous {
         }
     }
 
+    /// Whether the signals enter through the input taps (input-derived) or directly (time).
+    fn tapped(&self) -> bool {
+        !matches!(self, Exogenous::Trend)
+    }
+
     /// Its signals over `rec` (one vector per signal).
     fn series(&self, rec: &Record, u: &[f64], s: &Scales) -> Vec<Vec<f64>> {
         let scaled: Vec<f64> = u.iter().map(|x| (x - s.u_center) / s.u_scale).collect();
@@ -204,11 +210,15 @@ pub enum Feedback {
     Sign {
         /// Use the output's per-sample change instead of the output.
         rate: bool,
+        /// Width of the smooth sign (tanh(x/width)), scaled units.
+        width: f64,
     },
     /// Stribeck friction: sign and sign·exp(−(x/vs)²) of the output or its rate.
     Stribeck {
         /// Use the output's per-sample change.
         rate: bool,
+        /// Width of the smooth sign, scaled units.
+        width: f64,
         /// Stribeck velocity, scaled units.
         vs: f64,
     },
@@ -221,11 +231,9 @@ pub enum Feedback {
     Polynomial,
 }
 
-/// Width of the smooth sign, in scaled units: small against the signal, wide against one count.
-const SIGN_WIDTH: f64 = 0.02;
-
-fn smooth_sign(x: f64) -> f64 {
-    (x / SIGN_WIDTH).tanh()
+/// Sign smoothed over `width` (a measured velocity is never exactly zero at a reversal).
+fn smooth_sign(x: f64, width: f64) -> f64 {
+    (x / width).tanh()
 }
 
 /// Sequential state of a feedback feature.
@@ -272,10 +280,10 @@ impl Feedback {
         };
         match self {
             Feedback::Cubic => out.push(yc * yc * yc),
-            Feedback::Sign { rate } => out.push(smooth_sign(motion(*rate))),
-            Feedback::Stribeck { rate, vs } => {
+            Feedback::Sign { rate, width } => out.push(smooth_sign(motion(*rate), *width)),
+            Feedback::Stribeck { rate, width, vs } => {
                 let x = motion(*rate);
-                let sg = smooth_sign(x);
+                let sg = smooth_sign(x, *width);
                 out.push(sg);
                 out.push(sg * (-(x / vs) * (x / vs)).exp());
             }
@@ -363,7 +371,11 @@ impl Structure {
         self.na
             + self.nb
             + self.feedback.as_ref().map_or(0, |(f, l)| f.width() * l)
-            + self.exogenous.iter().map(Exogenous::width).sum::<usize>()
+            + self
+                .exogenous
+                .iter()
+                .map(|e| e.width() * if e.tapped() { self.nb } else { 1 })
+                .sum::<usize>()
             + usize::from(self.bias)
     }
 
@@ -377,7 +389,8 @@ impl Structure {
 /// Signals a record gives the regression once the structure is known.
 struct Signals {
     v: Vec<f64>,
-    exo: Vec<Vec<f64>>,
+    /// Extra signals and whether each enters through the input taps.
+    exo: Vec<(bool, Vec<f64>)>,
     /// The constant regressor (ones, or ones filtered like the rest).
     constant: Vec<f64>,
 }
@@ -431,7 +444,8 @@ impl<'a> FeatureTrack<'a> {
 pub struct Model {
     /// Its structure.
     pub structure: Structure,
-    /// Coefficients in regressor order: a, b, feedback features by lag, exogenous, bias.
+    /// Coefficients in regressor order: a, b, feedback features by lag, exogenous (by input tap
+    /// when input-derived), bias.
     pub theta: Vec<f64>,
     /// Scales of the training data.
     pub scales: Scales,
@@ -452,7 +466,7 @@ impl Structure {
         let exo = self
             .exogenous
             .iter()
-            .flat_map(|e| e.series(rec, &v, s))
+            .flat_map(|e| e.series(rec, &v, s).into_iter().map(|x| (e.tapped(), x)))
             .collect();
         let constant = if self.bias {
             vec![1.0; rec.len()]
@@ -477,8 +491,14 @@ impl Structure {
                 row.extend_from_slice(&feats.values[at..at + feats.width]);
             }
         }
-        for e in &sig.exo {
-            row.push(e[k]);
+        for (tapped, e) in &sig.exo {
+            if *tapped {
+                for j in 0..self.nb {
+                    row.push(e[k - self.delay - j]);
+                }
+            } else {
+                row.push(e[k]);
+            }
         }
         if self.bias {
             row.push(sig.constant[k]);
@@ -487,18 +507,29 @@ impl Structure {
 
     /// Least squares of `rec.y` on its regressors; with `prefilter` = A(q⁻¹) (leading 1) every
     /// signal is first filtered by 1/A (a Steiglitz–McBride pass towards the output-error fit).
-    fn least_squares(&self, rec: &Record, s: &Scales, prefilter: Option<&[f64]>) -> Option<LsFit> {
+    /// With `simulated`, the output lags and features come from that free run instead (a
+    /// pseudo-linear regression pass).
+    fn least_squares(
+        &self,
+        rec: &Record,
+        s: &Scales,
+        prefilter: Option<&[f64]>,
+        simulated: Option<&[f64]>,
+    ) -> Option<LsFit> {
         let mut sig = self.signals(rec, s);
         let n = rec.len();
+        let source = simulated.unwrap_or(&rec.y);
         let mut feats = FeatureTrack::new(self, n);
         for k in 0..n {
-            feats.push(rec.y[k], rec.y[k.saturating_sub(1)], sig.v[k], s);
+            feats.push(source[k], source[k.saturating_sub(1)], sig.v[k], s);
         }
         let mut target = rec.y.clone();
+        let mut lags = source.to_vec();
         if let Some(a) = prefilter {
             inverse_filter(a, &mut target, 1);
+            inverse_filter(a, &mut lags, 1);
             inverse_filter(a, &mut sig.v, 1);
-            for e in &mut sig.exo {
+            for (_, e) in &mut sig.exo {
                 inverse_filter(a, e, 1);
             }
             inverse_filter(a, &mut feats.values, feats.width.max(1));
@@ -509,7 +540,7 @@ impl Structure {
         if let Some(a) = prefilter {
             inverse_filter(a, &mut sig.constant, 1);
         }
-        let history = &target;
+        let history = &lags;
         let p = self.n_coefficients();
         let mut xtx = DMatrix::<f64>::zeros(p, p);
         let mut xty = DVector::<f64>::zeros(p);
@@ -635,14 +666,19 @@ pub struct Fitted {
     pub train_rms: f64,
 }
 
-/// Steiglitz–McBride passes after the equation-error solve.
-const REFINE_PASSES: usize = 8;
+/// Refinement passes of a final fit.
+pub const REFINE_PASSES: usize = 4;
 
-/// Fit `structure` on `train`: equation-error least squares, then (when `refine`) Steiglitz–McBride
-/// passes; the pass with the lowest free-run
+/// Fit `structure` on `train`: equation-error least squares, then `passes` refinement passes; the
+/// pass with the lowest free-run
 /// training error is kept.
-pub fn fit(structure: &Structure, train: &Record, scales: &Scales, refine: bool) -> Option<Fitted> {
-    let ls = structure.least_squares(train, scales, None)?;
+pub fn fit(
+    structure: &Structure,
+    train: &Record,
+    scales: &Scales,
+    passes: usize,
+) -> Option<Fitted> {
+    let ls = structure.least_squares(train, scales, None, None)?;
     let mut best = Fitted {
         model: Model {
             structure: structure.clone(),
@@ -653,31 +689,46 @@ pub fn fit(structure: &Structure, train: &Record, scales: &Scales, refine: bool)
         train_rms: f64::INFINITY,
     };
     best.train_rms = best.model.rms_error(train);
-    if !refine {
-        return Some(best);
-    }
-    // Each pass filters by the denominator of the previous one; the best pass is kept.
+    // Each pass tries a Steiglitz–McBride step (filtered by the last denominator) and a
+    // pseudo-linear step (regressors from the last free run); the best model seen is kept.
     let mut theta = best.model.theta.clone();
-    for _ in 0..REFINE_PASSES {
+    let mut sim = best.model.simulate(train);
+    for _ in 0..passes {
         let a: Vec<f64> = std::iter::once(1.0)
             .chain(theta[..structure.na].iter().map(|t| -t))
             .collect();
-        let Some(ls) = structure.least_squares(train, scales, Some(&a)) else {
+        let steps = [
+            structure.least_squares(train, scales, Some(&a), None),
+            sim.as_deref()
+                .and_then(|h| structure.least_squares(train, scales, None, Some(h))),
+        ];
+        let mut pass_best: Option<(Fitted, Option<Vec<f64>>)> = None;
+        for ls in steps.into_iter().flatten() {
+            let model = Model {
+                structure: structure.clone(),
+                theta: ls.theta,
+                scales: *scales,
+            };
+            let run = model.simulate(train);
+            let train_rms = run
+                .as_ref()
+                .map_or(f64::INFINITY, |r| rms_diff(r, &train.y));
+            if pass_best.as_ref().is_none_or(|b| train_rms < b.0.train_rms) {
+                let fitted = Fitted {
+                    model,
+                    std: ls.std,
+                    train_rms,
+                };
+                pass_best = Some((fitted, run));
+            }
+        }
+        let Some((fitted, run)) = pass_best else {
             break;
         };
-        theta = ls.theta.clone();
-        let model = Model {
-            structure: structure.clone(),
-            theta: ls.theta,
-            scales: *scales,
-        };
-        let rms = model.rms_error(train);
-        if rms < best.train_rms {
-            best = Fitted {
-                model,
-                std: ls.std,
-                train_rms: rms,
-            };
+        theta = fitted.model.theta.clone();
+        sim = run;
+        if fitted.train_rms < best.train_rms {
+            best = fitted;
         }
     }
     Some(best)

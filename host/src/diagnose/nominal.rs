@@ -3,7 +3,7 @@
 //! validation error.
 
 use super::data::Record;
-use super::model::{fit, Model, Scales, Structure};
+use super::model::{fit, Model, Scales, Structure, REFINE_PASSES};
 use nalgebra::DMatrix;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -65,6 +65,32 @@ pub struct DiscreteTf {
     pub num: Vec<f64>,
     /// Denominator coefficients, `den[0] = 1`.
     pub den: Vec<f64>,
+}
+
+impl DiscreteTf {
+    /// The response to `u` from rest.
+    pub fn simulate(&self, u: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; u.len()];
+        for k in 0..u.len() {
+            let forced: f64 = self
+                .num
+                .iter()
+                .take(k + 1)
+                .enumerate()
+                .map(|(j, b)| b * u[k - j])
+                .sum();
+            let free: f64 = self
+                .den
+                .iter()
+                .take(k + 1)
+                .enumerate()
+                .skip(1)
+                .map(|(i, a)| a * y[k - i])
+                .sum();
+            y[k] = forced - free;
+        }
+        y
+    }
 }
 
 /// Characteristic polynomial coefficients (descending, leading 1) of a square matrix
@@ -235,7 +261,8 @@ pub fn fit_linear(train: &Record, scales: &Scales) -> Result<(Model, usize), Nom
     let scores: Vec<(usize, f64)> = (1..=MAX_LINEAR_ORDER)
         .map(|n| {
             let s = Structure::linear(n, n, 1);
-            let v = fit(&s, &est, scales, true).map_or(f64::INFINITY, |f| f.model.rms_error(&val));
+            let v = fit(&s, &est, scales, REFINE_PASSES)
+                .map_or(f64::INFINITY, |f| f.model.rms_error(&val));
             (n, v)
         })
         .collect();
@@ -247,8 +274,13 @@ pub fn fit_linear(train: &Record, scales: &Scales) -> Result<(Model, usize), Nom
         .iter()
         .find(|s| s.1 <= best * (1.0 + ORDER_TOLERANCE))
         .map_or(1, |s| s.0);
-    let fitted = fit(&Structure::linear(order, order, 1), train, scales, true)
-        .filter(|f| f.train_rms.is_finite())
-        .ok_or_else(|| NominalError::NoFit(train.name.clone()))?;
+    let fitted = fit(
+        &Structure::linear(order, order, 1),
+        train,
+        scales,
+        REFINE_PASSES,
+    )
+    .filter(|f| f.train_rms.is_finite())
+    .ok_or_else(|| NominalError::NoFit(train.name.clone()))?;
     Ok((fitted.model, order))
 }

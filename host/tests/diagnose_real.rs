@@ -1,0 +1,113 @@
+//! The diagnosis on the real benchmark records of `../shared/data` with a linear nominal: it must
+//! name the effect the published work says a linear model lacks. Records are subsampled or cut
+//! so that each case runs in seconds.
+
+use plantlab_host::diagnose::data::Record;
+use plantlab_host::diagnose::{diagnose, Diagnosis, NominalSpec};
+use plantlab_host::table::Table;
+use std::path::PathBuf;
+
+fn data(rel: &str) -> Table {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data")
+        .join(rel);
+    Table::read(&p).unwrap()
+}
+
+/// Block means of `x` over `m` samples (an anti-alias decimation).
+fn block_mean(x: &[f64], m: usize) -> Vec<f64> {
+    x.chunks_exact(m)
+        .map(|c| c.iter().sum::<f64>() / m as f64)
+        .collect()
+}
+
+fn run(name: &str, real: Record, holdout: Option<Record>) -> Diagnosis {
+    let start = std::time::Instant::now();
+    let (d, _) = diagnose(real, holdout, &NominalSpec::Linear).unwrap();
+    println!("{name}: nominal {}", d.nominal);
+    println!(
+        "{name}: verdict {} (confidence {:.2}) reduction {:.1} %, gap {:.4e} -> {:.4e}, {:.2} s",
+        d.verdict.effect,
+        d.verdict.confidence,
+        d.verdict.reduction * 100.0,
+        d.gap.rms,
+        d.candidates[0].holdout_rms_after,
+        start.elapsed().as_secs_f64()
+    );
+    for c in d
+        .candidates
+        .iter()
+        .take(if std::env::var("DIAG_ALL").is_ok() {
+            20
+        } else {
+            4
+        })
+    {
+        println!(
+            "  {:<26} {:<28} {:>6.1} % {:?}",
+            c.effect,
+            c.variant,
+            c.reduction * 100.0,
+            c.params
+        );
+    }
+    d
+}
+
+#[test]
+fn emps_force_to_velocity_is_coulomb_friction() {
+    let t = data("emps/DATA_EMPS.csv");
+    let q = t.column("qm").unwrap();
+    let force = t.column("force_N(gtau*vir)").unwrap();
+    let dt = 1e-3;
+    // The controller's own velocity estimate: (qf(k) − qf(k−1))/dt, qf = mean of two samples.
+    let v: Vec<f64> = (2..q.len())
+        .map(|k| (q[k] - q[k - 2]) / (2.0 * dt))
+        .collect();
+    let m = 5;
+    let real = Record::new(
+        "EMPS force→velocity",
+        dt * m as f64,
+        block_mean(&force[2..], m),
+        block_mean(&v, m),
+    );
+    let d = run("emps", real, None);
+    assert_eq!(d.verdict.effect, "coulomb_friction");
+}
+
+#[test]
+fn silverbox_is_cubic_stiffness() {
+    let t = data("silverbox/SNLS80mV_clean.csv");
+    let (u, y) = (t.column_at(0).unwrap(), t.column_at(1).unwrap());
+    let dt = 16384.0 / 1e7;
+    let rec = |name: &str, r: std::ops::Range<usize>| {
+        Record::new(name, dt, u[r.clone()].to_vec(), y[r].to_vec())
+    };
+    let d = run(
+        "silverbox",
+        rec("multisine", 40_650..52_650),
+        Some(rec("arrow", 100..12_100)),
+    );
+    assert_eq!(d.verdict.effect, "cubic_stiffness");
+}
+
+#[test]
+fn bouc_wen_benchmark_is_hysteresis() {
+    let train = data("bouc_wen/bw_train_hoekstra_multisine.csv");
+    let test = data("bouc_wen/bw_test_multisine.csv");
+    let dt = 1.0 / 750.0;
+    let rec = |name: &str, t: &Table, n: usize| {
+        Record::new(
+            name,
+            dt,
+            t.column("u").unwrap()[..n].to_vec(),
+            t.column("y").unwrap()[..n].to_vec(),
+        )
+    };
+    let d = run(
+        "bouc_wen",
+        rec("train", &train, 16_384),
+        Some(rec("test", &test, 8192)),
+    );
+    assert_eq!(d.verdict.effect, "hysteresis");
+}
