@@ -103,3 +103,52 @@ proptest::proptest! {
         proptest::prop_assert!((dc - k).abs() < 1e-6 * k, "dc {} vs {}", dc, k);
     }
 }
+
+/// A mass with viscous and Coulomb friction, force → velocity: m v' = F − c v − Fc sign(v).
+fn friction_record(n: usize, seed: u64) -> Record {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (m, c, fc) = (1.0, 5.0, 0.3);
+    let u: Vec<f64> = (0..n)
+        .map(|k| (k as f64 * DT_S * 2.0).sin() + 0.4 * (k as f64 * DT_S * 7.3).sin())
+        .collect();
+    let mut v = 0.0;
+    let y = u
+        .iter()
+        .map(|&f| {
+            let out = v;
+            v += DT_S / m * (f - c * v - fc * v.signum());
+            out + 1e-4 * (rng.gen::<f64>() - 0.5)
+        })
+        .collect();
+    Record::new("friction", DT_S, u, y)
+}
+
+#[test]
+fn coulomb_friction_is_named_with_reversal_evidence() {
+    let (d, _) = diagnose(friction_record(8000, 7), None, &NominalSpec::Linear).unwrap();
+    assert_eq!(d.verdict.effect, "coulomb_friction", "{:#?}", d.candidates);
+    assert!(d.verdict.reduction > 0.7, "{:#?}", d.verdict);
+    let top = &d.candidates[0];
+    assert!(
+        top.evidence
+            .iter()
+            .any(|e| e.contains("zero crossings") || e.contains("low output rate")),
+        "{:?}",
+        top.evidence
+    );
+}
+
+#[test]
+fn extra_delay_is_found_in_samples() {
+    let tf = plant();
+    let u = excitation(N, 9);
+    let delayed: Vec<f64> = (0..N)
+        .map(|k| if k >= 7 { u[k - 7] } else { 0.0 })
+        .collect();
+    let clean = record(&tf, &delayed, |x| x, 0.005, 10);
+    let real = Record::new("delayed", DT_S, u, clean.y);
+    let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
+    assert_eq!(d.verdict.effect, "delay", "{:#?}", d.candidates);
+    assert_eq!(d.candidates[0].params["delay_samples"], 7.0);
+    assert!(d.residual_tests.input_cross_correlation > d.residual_tests.white_bound);
+}
