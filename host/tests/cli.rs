@@ -1,18 +1,7 @@
 //! The `plantlab` command line: exit codes and messages.
 
-use std::process::Command;
-
-fn plantlab(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_plantlab"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod support;
+use support::plantlab;
 
 #[test]
 fn missing_serial_port_is_bad_input_and_writes_nothing() {

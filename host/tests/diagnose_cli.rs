@@ -1,19 +1,9 @@
 //! `plantlab diagnose` on the command line: JSON, report, and bad input.
 
 use std::path::PathBuf;
-use std::process::Command;
 
-fn plantlab(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_plantlab"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod support;
+use support::plantlab;
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("plantlab-diag-{name}-{}", std::process::id()));
