@@ -361,14 +361,6 @@ impl Localiser {
                 ));
             }
         }
-        if t.squared_residual_correlation > 2.0 * t.white_bound
-            && !matches!(effect, Effect::Drift | Effect::Delay | Effect::Resonance)
-        {
-            out.push(format!(
-                "squared-residual correlation {:.2}: the gap depends on the operating point",
-                t.squared_residual_correlation
-            ));
-        }
         out
     }
 }
