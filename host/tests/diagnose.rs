@@ -152,3 +152,36 @@ fn extra_delay_is_found_in_samples() {
     assert_eq!(d.candidates[0].params["delay_samples"], 7.0);
     assert!(d.residual_tests.input_cross_correlation > d.residual_tests.white_bound);
 }
+
+#[test]
+fn breakdowns_cover_the_gap() {
+    let tf = plant();
+    let real = record(&tf, &excitation(N, 11), |x| x.clamp(-0.5, 0.5), 0.005, 12);
+    let (d, traces) = diagnose(real, None, &NominalSpec::Linear).unwrap();
+    let sum = |parts: &[plantlab_host::diagnose::localise::Part]| {
+        parts.iter().map(|p| p.share).sum::<f64>()
+    };
+    assert!((sum(&d.location.time_segments) - 1.0).abs() < 1e-9);
+    assert!((sum(&d.location.bands) - 1.0).abs() < 1e-9);
+    let covered: f64 = d.location.time_segments.iter().map(|p| p.fraction).sum();
+    assert!((covered - 1.0).abs() < 1e-9);
+    let amplitude: f64 = d.location.regions[5..].iter().map(|p| p.fraction).sum();
+    assert!(
+        (amplitude - 1.0).abs() < 1e-9,
+        "amplitude bins partition the samples"
+    );
+    assert_eq!(traces.augmented.len(), traces.holdout.len());
+    // The verdict's model is better overall, so its RMS after is below the gap.
+    let after: f64 = d
+        .location
+        .time_segments
+        .iter()
+        .map(|p| p.rms_after.powi(2) * p.fraction)
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        after < d.gap.rms
+            && (after - d.candidates[0].holdout_rms_after).abs()
+                < 1e-9 * d.gap.rms.max(1.0) + 1e-12
+    );
+}

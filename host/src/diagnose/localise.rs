@@ -30,7 +30,9 @@ pub struct Part {
 /// The breakdown of the contract's `where`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Localisation {
-    /// Equal time segments, each labelled by what the input does in it.
+    /// Ten equal time segments, each labelled by what happens in it: `step` (an input jump of
+    /// over 20 % of its range), `hold` (input nearly constant), `reversal` (a few output-rate
+    /// sign changes), `oscillation` (many), `transient` (none).
     pub time_segments: Vec<Part>,
     /// Octave bands of the residual spectrum.
     pub bands: Vec<Part>,
@@ -217,10 +219,12 @@ impl Localiser {
                     "step"
                 } else if spread < 0.02 * u_span {
                     "hold"
-                } else if reversals <= 2 * (b - a) / 100 + 2 {
+                } else if reversals == 0 {
+                    "transient"
+                } else if reversals <= (b - a) / 100 + 2 {
                     "reversal"
                 } else {
-                    "transient"
+                    "oscillation"
                 };
                 (kind.to_owned(), a, b)
             })
