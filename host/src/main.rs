@@ -82,6 +82,9 @@ struct DiagnoseArgs {
     /// Write report.md and SVG plots into this folder.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Channel of a multi-channel record (columns u{N}, y{N}); each channel is diagnosed alone.
+    #[arg(long)]
+    channel: Option<usize>,
 }
 
 fn main() -> ExitCode {
@@ -163,9 +166,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 
 fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
     use diagnose::{data::Record, nominal, NominalSpec};
-    let real = Record::read(&args.real).map_err(DiagnoseError::from)?;
+    let real = Record::read(&args.real, args.channel).map_err(DiagnoseError::from)?;
     let holdout = match &args.holdout {
-        Some(p) => Some(Record::read(p).map_err(DiagnoseError::from)?),
+        Some(p) => Some(Record::read(p, args.channel).map_err(DiagnoseError::from)?),
         None => None,
     };
     let spec = if args.nominal == "linear" {

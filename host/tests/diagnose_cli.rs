@@ -33,6 +33,18 @@ fn writes_json_and_report() {
     let dir = scratch("ok");
     let real = dir.join("real.csv");
     std::fs::write(&real, csv()).unwrap();
+    let (code, _, err) = plantlab(&[
+        "diagnose",
+        "--real",
+        real.to_str().unwrap(),
+        "--nominal",
+        "linear",
+        "--channel",
+        "1",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("no column `u1` (columns: t,u,y)"), "{err}");
+
     let model = dir.join("model.toml");
     std::fs::write(
         &model,
@@ -129,6 +141,18 @@ fn bad_input_says_where_and_writes_nothing() {
     assert!(err.contains("samples, at least"), "{err}");
 
     std::fs::write(&real, csv()).unwrap();
+    let (code, _, err) = plantlab(&[
+        "diagnose",
+        "--real",
+        real.to_str().unwrap(),
+        "--nominal",
+        "linear",
+        "--channel",
+        "1",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("no column `u1` (columns: t,u,y)"), "{err}");
+
     let model = dir.join("model.toml");
     std::fs::write(
         &model,
@@ -140,5 +164,32 @@ fn bad_input_says_where_and_writes_nothing() {
     assert!(err.contains("model.toml:3:1: invalid array"), "{err}");
 
     assert!(!json.exists() && !report.exists(), "nothing half-written");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn diagnoses_one_channel_of_a_two_channel_record() {
+    let dir = scratch("mimo");
+    let real = dir.join("xy.csv");
+    let text: String = csv()
+        .lines()
+        .map(|l| match l.split(',').collect::<Vec<_>>()[..] {
+            ["t", "u", "y"] => "t,u0,y0,u1,y1\n".to_owned(),
+            [t, u, y] => format!("{t},{u},{y},{u},{}\n", 2.0 * y.parse::<f64>().unwrap()),
+            _ => format!("{l}\n"),
+        })
+        .collect();
+    std::fs::write(&real, text).unwrap();
+    let (code, out, err) = plantlab(&[
+        "diagnose",
+        "--real",
+        real.to_str().unwrap(),
+        "--nominal",
+        "linear",
+        "--channel",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("verdict: none"), "{out}");
     let _ = std::fs::remove_dir_all(dir);
 }

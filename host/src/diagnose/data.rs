@@ -94,13 +94,24 @@ impl Record {
         }
     }
 
-    /// Read a CSV with columns `t` (s), `u` and `y` (or `u0`, `y0`: the first channel).
-    pub fn read(path: &Path) -> Result<Record, DataError> {
+    /// Read a CSV with columns `t` (s), `u` and `y` (or `u0`, `y0`: the first channel); with
+    /// `channel = Some(i)`, the columns `u{i}` and `y{i}` of a multi-channel record.
+    pub fn read(path: &Path, channel: Option<usize>) -> Result<Record, DataError> {
         let table = Table::read(path)?;
         let t = table.column("t")?;
-        let pick = |a: &str, b: &str| table.column(a).or_else(|_| table.column(b));
-        let u = pick("u", "u0").map_err(|_| missing(&table, "u"))?;
-        let y = pick("y", "y0").map_err(|_| missing(&table, "y"))?;
+        let (u, y) = match channel {
+            Some(i) => (
+                table.column(&format!("u{i}"))?,
+                table.column(&format!("y{i}"))?,
+            ),
+            None => {
+                let pick = |a: &str, b: &str| table.column(a).or_else(|_| table.column(b));
+                (
+                    pick("u", "u0").map_err(|_| missing(&table, "u"))?,
+                    pick("y", "y0").map_err(|_| missing(&table, "y"))?,
+                )
+            }
+        };
         for i in 1..t.len() {
             if t[i] <= t[i - 1] {
                 return Err(DataError::NonMonotonicTime {
