@@ -111,3 +111,25 @@ fn bouc_wen_benchmark_is_hysteresis() {
     );
     assert_eq!(d.verdict.effect, "hysteresis");
 }
+
+#[test]
+fn capacitive_piezo_records_are_hysteresis() {
+    // Column 1 of both files is the actuator voltage (0–3.6 V); column 9 of the test file is a
+    // ±20 signal in other units, so the voltage is taken from column 1 in both.
+    let model = data("piezo_hysteresis/Model_Vi_Do.dat");
+    let test = data("piezo_hysteresis/Test_Vi_Do_Di.dat");
+    let rec = |name: &str, t: &Table| {
+        Record::new(
+            name,
+            5e-3,
+            t.column_at(0).unwrap().to_vec(),
+            t.column_at(4).unwrap().to_vec(),
+        )
+    };
+    let d = run(
+        "piezo_capacitive",
+        rec("model", &model),
+        Some(rec("test", &test)),
+    );
+    assert_eq!(d.verdict.effect, "hysteresis");
+}
