@@ -67,7 +67,7 @@ const PLAY_OPERATORS: usize = 5;
 const SIGN_WIDTH: f64 = 0.02;
 
 /// Largest extra input delay searched, samples.
-const MAX_EXTRA_DELAY: usize = 25;
+const MAX_EXTRA_DELAY: usize = 20;
 
 /// What the effect builders need to know about the training data.
 #[derive(Debug, Clone)]
@@ -452,7 +452,7 @@ const SEARCH_PASSES: usize = 1;
 const FINAL_PASSES: usize = REFINE_PASSES;
 
 /// Evaluations of the simplex search after the seed grid.
-const SIMPLEX_EVALS: usize = 24;
+const SIMPLEX_EVALS: usize = 16;
 
 /// Fit `effect` on `train`: every variant and a seed grid of its parameters scored by free-run
 /// training error (fits with one refinement pass), a simplex search from the best seed, then the final

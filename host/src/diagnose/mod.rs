@@ -212,14 +212,17 @@ pub fn diagnose(
     let ctx = Context::new(nominal_model.structure.clone(), train, scales);
     let nominal_bic = bic(nominal_train_rms, train.len(), nominal_model.theta.len());
 
+    // The candidates are independent: one worker per core, effects dealt out in turn.
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
     let fits: Vec<effects::EffectFit> = std::thread::scope(|scope| {
-        let handles: Vec<_> = ALL_EFFECTS
-            .chunks(ALL_EFFECTS.len().div_ceil(2))
-            .map(|chunk| {
+        let handles: Vec<_> = (0..workers)
+            .map(|w| {
                 let ctx = &ctx;
                 scope.spawn(move || {
-                    chunk
+                    ALL_EFFECTS
                         .iter()
+                        .skip(w)
+                        .step_by(workers)
                         .filter_map(|&e| fit_effect(e, ctx, train))
                         .collect::<Vec<_>>()
                 })
