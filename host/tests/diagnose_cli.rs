@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 
 mod support;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use support::plantlab;
 
 fn scratch(name: &str) -> PathBuf {
@@ -13,17 +15,18 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 /// A first-order lag y_k = 0.9 y_{k-1} + 0.1 u_{k-1} driven by a square wave, with a small
-/// deterministic ripple as "noise".
+/// seeded white measurement noise.
 fn csv() -> String {
     let mut s = String::from("# plant: synthetic first-order lag\nt,u,y\n");
     let mut y = 0.0;
     let mut u_prev = 0.0;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
     for k in 0..600 {
         let u = if (k / 37) % 2 == 0 { 1.0 } else { -1.0 };
         y = 0.9 * y + 0.1 * u_prev;
         u_prev = u;
-        let ripple = 1e-3 * ((k * 7919 % 101) as f64 / 101.0 - 0.5);
-        s += &format!("{},{u},{}\n", k as f64 * 0.01, y + ripple);
+        let noise = 1e-3 * (rng.gen::<f64>() - 0.5);
+        s += &format!("{},{u},{}\n", k as f64 * 0.01, y + noise);
     }
     s
 }

@@ -133,3 +133,20 @@ fn capacitive_piezo_records_are_hysteresis() {
     );
     assert_eq!(d.verdict.effect, "hysteresis");
 }
+
+#[test]
+fn cascaded_tanks_gap_is_not_called_noise() {
+    // The linear nominal misses overflow and the square-root outflow together; no single named
+    // effect closes the gap here, and a coloured residual must not be called the noise floor.
+    let t = data("cascaded_tanks/cascaded_tanks_est_val.csv");
+    let rec = |u: &str, y: &str| {
+        Record::new(
+            u,
+            4.0,
+            t.column(u).unwrap().to_vec(),
+            t.column(y).unwrap().to_vec(),
+        )
+    };
+    let d = run("tanks", rec("uEst", "yEst"), Some(rec("uVal", "yVal")));
+    assert_ne!(d.verdict.effect, "none", "{:?}", d.verdict);
+}

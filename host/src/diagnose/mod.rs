@@ -141,6 +141,9 @@ pub struct Traces {
 
 /// Reduction below which no model is said to close anything (the gap is at the noise floor).
 pub const NOISE_FLOOR_REDUCTION: f64 = 0.10;
+/// How far above the white-noise bound the residual's largest autocorrelation (lags 1–20) may
+/// be for the gap to count as noise (the largest of 20 is above 1.96/√N most of the time).
+const WHITE_MARGIN: f64 = 3.0;
 /// Remaining gap a named effect must leave below the recalibrated one to beat recalibration.
 const BEYOND_RECALIBRATION: f64 = 0.8;
 /// Share of the flexible model's reduction a named effect must reach not to be `unknown`.
@@ -277,7 +280,17 @@ pub fn diagnose(
         }
     }
     rank(&mut scored);
-    let verdict = decide(&mut scored, before, recal_rms, flex_rms, user_nominal);
+    let residual_tests = location_before.tests();
+    let white =
+        residual_tests.whiteness_max_autocorrelation <= WHITE_MARGIN * residual_tests.white_bound;
+    let verdict = decide(
+        &mut scored,
+        before,
+        recal_rms,
+        flex_rms,
+        user_nominal,
+        white,
+    );
     let chosen = scored
         .iter()
         .find(|(c, _)| c.effect == verdict.effect)
@@ -288,7 +301,6 @@ pub fn diagnose(
         .simulate(hold)
         .unwrap_or_else(|| nominal_hold.clone());
     let location = location_before.localise(&augmented);
-    let residual_tests = location_before.tests();
     let diagnosis = Diagnosis {
         schema: SCHEMA.into(),
         split: parts.description.clone(),
@@ -346,6 +358,7 @@ fn decide(
     recal_rms: f64,
     flex_rms: f64,
     user_nominal: bool,
+    white: bool,
 ) -> Verdict {
     let flex_red = reduction(before, flex_rms).max(0.0);
     let best_red = scored.first().map_or(0.0, |c| c.0.reduction.max(0.0));
@@ -364,6 +377,18 @@ fn decide(
             (share * (0.5 + 0.5 * margin)).clamp(0.0, 1.0)
         } else {
             (share * 0.5 * r / best_red.max(1e-12)).clamp(0.0, 1.0) * (1.0 - margin)
+        };
+    }
+    if top_any < NOISE_FLOOR_REDUCTION && !white {
+        return Verdict {
+            effect: "unknown".into(),
+            confidence: (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
+            reduction: 0.0,
+            reason: format!(
+                "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %), yet the residual is not white: a gap remains that no candidate explains",
+                NOISE_FLOOR_REDUCTION * 100.0,
+                top_any * 100.0
+            ),
         };
     }
     if top_any < NOISE_FLOOR_REDUCTION {
