@@ -1,6 +1,6 @@
 //! `plantlab diagnose` on the command line: JSON, report, and bad input.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 mod support;
 use rand::{Rng, SeedableRng};
@@ -31,23 +31,24 @@ fn csv() -> String {
     s
 }
 
+fn channel_1_with_linear_nominal(real: &Path) -> (i32, String, String) {
+    let real = real.to_str().unwrap();
+    plantlab(&[
+        "diagnose",
+        "--real",
+        real,
+        "--nominal",
+        "linear",
+        "--channel",
+        "1",
+    ])
+}
+
 #[test]
 fn writes_json_and_report() {
     let dir = scratch("ok");
     let real = dir.join("real.csv");
     std::fs::write(&real, csv()).unwrap();
-    let (code, _, err) = plantlab(&[
-        "diagnose",
-        "--real",
-        real.to_str().unwrap(),
-        "--nominal",
-        "linear",
-        "--channel",
-        "1",
-    ]);
-    assert_eq!(code, 2, "{err}");
-    assert!(err.contains("no column `u1` (columns: t,u,y)"), "{err}");
-
     let model = dir.join("model.toml");
     std::fs::write(
         &model,
@@ -144,15 +145,7 @@ fn bad_input_says_where_and_writes_nothing() {
     assert!(err.contains("samples, at least"), "{err}");
 
     std::fs::write(&real, csv()).unwrap();
-    let (code, _, err) = plantlab(&[
-        "diagnose",
-        "--real",
-        real.to_str().unwrap(),
-        "--nominal",
-        "linear",
-        "--channel",
-        "1",
-    ]);
+    let (code, _, err) = channel_1_with_linear_nominal(&real);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("no column `u1` (columns: t,u,y)"), "{err}");
 
@@ -183,15 +176,7 @@ fn diagnoses_one_channel_of_a_two_channel_record() {
         })
         .collect();
     std::fs::write(&real, text).unwrap();
-    let (code, out, err) = plantlab(&[
-        "diagnose",
-        "--real",
-        real.to_str().unwrap(),
-        "--nominal",
-        "linear",
-        "--channel",
-        "1",
-    ]);
+    let (code, out, err) = channel_1_with_linear_nominal(&real);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("verdict: none"), "{out}");
     let _ = std::fs::remove_dir_all(dir);

@@ -379,25 +379,21 @@ fn decide(
             (share * 0.5 * r / best_red.max(1e-12)).clamp(0.0, 1.0) * (1.0 - margin)
         };
     }
-    if top_any < NOISE_FLOOR_REDUCTION && !white {
-        return Verdict {
-            effect: "unknown".into(),
-            confidence: (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
-            reduction: 0.0,
-            reason: format!(
-                "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %), yet the residual is not white: a gap remains that no candidate explains",
-                NOISE_FLOOR_REDUCTION * 100.0,
-                top_any * 100.0
-            ),
-        };
-    }
     if top_any < NOISE_FLOOR_REDUCTION {
+        let (effect, why) = if white {
+            ("none", "the nominal is at the noise floor")
+        } else {
+            (
+                "unknown",
+                "yet the residual is not white: a gap remains that no candidate explains",
+            )
+        };
         return Verdict {
-            effect: "none".into(),
+            effect: effect.into(),
             confidence: (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
             reduction: 0.0,
             reason: format!(
-                "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %): the nominal is at the noise floor",
+                "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %): {why}",
                 NOISE_FLOOR_REDUCTION * 100.0,
                 top_any * 100.0
             ),
