@@ -8,9 +8,11 @@
 //! - [`table`]: numeric tables read from data files, with file:line:column errors.
 //! - [`hil`]: `plantlab hil`, one HIL run of any plant with effects and faults.
 //! - [`identify`]: identification methods and their search spaces.
+//! - [`diagnose`]: the sim-to-real gap diagnosis.
 
 pub mod bench;
 pub mod demo;
+pub mod diagnose;
 pub mod hil;
 pub mod identify;
 pub mod law_cost;
