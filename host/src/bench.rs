@@ -327,6 +327,9 @@ pub fn diagnose_seconds(samples: usize) -> anyhow::Result<f64> {
     Ok(start.elapsed().as_secs_f64())
 }
 
+/// Runs the in-process lockstep figure is the fastest of (each a fifth of `--inproc-steps`).
+pub const INPROC_RUNS: usize = 5;
+
 /// Run the benchmarks; `note` receives progress and skip notices.
 pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Result<Vec<Figure>> {
     let (sensor, actuate) = piezo_wire_frames();
@@ -336,14 +339,21 @@ pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Res
     ];
 
     note(&format!(
-        "in-process lockstep, {} steps …",
+        "in-process lockstep, {} steps in {INPROC_RUNS} runs …",
         opts.inproc_steps
     ));
-    let inproc = measure_lockstep(&FirmwareChoice::InProcess, opts.inproc_steps)?;
+    // The fastest of a few runs: on a shared machine the others lost the CPU for a while.
+    let mut inproc = measure_lockstep(&FirmwareChoice::InProcess, opts.inproc_steps / INPROC_RUNS)?;
+    for _ in 1..INPROC_RUNS {
+        let run = measure_lockstep(&FirmwareChoice::InProcess, opts.inproc_steps / INPROC_RUNS)?;
+        if run.stats.steps_per_s() > inproc.stats.steps_per_s() {
+            inproc = run;
+        }
+    }
     figures.push(Figure::new(
         "hil_inproc_steps_per_s",
         inproc.stats.steps_per_s().round(),
-        "steps/s",
+        &format!("steps/s (fastest of {INPROC_RUNS} runs)"),
     ));
     figures.push(Figure::new(
         "firmware_host_step_ns",

@@ -105,7 +105,8 @@ enum Command {
         /// Skip the figures that need QEMU.
         #[arg(long)]
         no_qemu: bool,
-        /// Lockstep periods of the in-process throughput run.
+        /// Lockstep periods of the in-process throughput runs (five runs share them; the fastest
+        /// counts), and periods of each plant-cost measurement.
         #[arg(long, default_value_t = 1_000_000)]
         inproc_steps: usize,
         /// Lockstep periods of the QEMU run and round trips of the echo run.
