@@ -7,39 +7,10 @@ use super::model::{
 };
 use std::collections::BTreeMap;
 
-/// The named effects a diagnosis can attribute a gap to (the contract's vocabulary, without
-/// `none`, `parameter_mismatch` and `unknown`, which are verdicts rather than augmentations).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Effect {
-    /// Pure input delay (whole samples).
-    Delay,
-    /// First-order actuator lag.
-    ActuatorLag,
-    /// Saturation of the input or of the output.
-    Saturation,
-    /// Dead zone on the input.
-    DeadZone,
-    /// Backlash (play) on the input.
-    Backlash,
-    /// Coulomb friction: a sign-of-velocity feedback.
-    CoulombFriction,
-    /// Stribeck friction: Coulomb plus a low-speed term.
-    StribeckFriction,
-    /// Rate-independent hysteresis (Prandtl–Ishlinskii), on the input or in the feedback path.
-    Hysteresis,
-    /// Hysteresis whose play widths grow with the input rate.
-    RateDependentHysteresis,
-    /// Slow first-order memory of the input.
-    Creep,
-    /// An added lightly damped mode (two more poles and zeros).
-    Resonance,
-    /// Cubic output feedback (hardening or softening spring).
-    CubicStiffness,
-    /// Input quantization.
-    Quantization,
-    /// A slow output trend.
-    Drift,
-}
+/// The named effects, the simulator's vocabulary (`plantlab_hil::effects`): the diagnosis
+/// attributes a gap to the [`ALL_EFFECTS`] among them (`sensor_noise` and `parameter_mismatch`
+/// are no augmentations; `parameter_mismatch` is a verdict of its own).
+pub use plantlab_hil::effects::EffectKind as Effect;
 
 /// Every effect, in the contract's order.
 pub const ALL_EFFECTS: [Effect; 14] = [
@@ -122,27 +93,19 @@ fn thresholds(r_max: f64) -> Vec<f64> {
         .collect()
 }
 
-impl Effect {
-    /// The contract's name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Effect::Delay => "delay",
-            Effect::ActuatorLag => "actuator_lag",
-            Effect::Saturation => "saturation",
-            Effect::DeadZone => "dead_zone",
-            Effect::Backlash => "backlash",
-            Effect::CoulombFriction => "coulomb_friction",
-            Effect::StribeckFriction => "stribeck_friction",
-            Effect::Hysteresis => "hysteresis",
-            Effect::RateDependentHysteresis => "rate_dependent_hysteresis",
-            Effect::Creep => "creep",
-            Effect::Resonance => "resonance",
-            Effect::CubicStiffness => "cubic_stiffness",
-            Effect::Quantization => "quantization",
-            Effect::Drift => "drift",
-        }
-    }
+/// How a candidate effect augments the nominal's structure.
+trait Augmentation {
+    /// Number of continuous parameters (each searched in [0, 1]).
+    fn dims(self) -> usize;
+    /// Discrete variants (where the effect sits, or an integer parameter).
+    fn variants(self) -> Vec<&'static str>;
+    /// The augmented structure for unit parameters `p` and variant `variant`.
+    fn build(self, ctx: &Context, p: &[f64], variant: usize) -> Structure;
+    /// The effect's physical parameters of a fitted structure.
+    fn describe(self, ctx: &Context, fitted: &Fitted) -> BTreeMap<String, f64>;
+}
 
+impl Augmentation for Effect {
     /// Number of continuous parameters (each searched in [0, 1]).
     fn dims(self) -> usize {
         match self {
@@ -157,7 +120,9 @@ impl Effect {
             | Effect::CoulombFriction
             | Effect::Resonance
             | Effect::CubicStiffness
-            | Effect::Drift => 0,
+            | Effect::Drift
+            | Effect::SensorNoise
+            | Effect::ParameterMismatch => 0,
         }
     }
 
@@ -257,6 +222,8 @@ impl Effect {
                 }
             }
             Effect::Drift => s.exogenous.push(Exogenous::Trend),
+            // Not among the candidates (see `ALL_EFFECTS`): the nominal as it is.
+            Effect::SensorNoise | Effect::ParameterMismatch => {}
         }
         s
     }

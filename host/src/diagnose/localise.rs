@@ -354,7 +354,7 @@ impl Localiser {
                     ));
                 }
             }
-            Effect::Quantization => {}
+            Effect::Quantization | Effect::SensorNoise | Effect::ParameterMismatch => {}
         }
         for prefix in &prefixes {
             if let Some((l, share, frac)) = self.concentration(prefix) {

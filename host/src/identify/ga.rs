@@ -3,12 +3,12 @@
 //! operators and their settings, which no maintained crate offers together.
 
 use super::metrics::DataError;
+use super::pso::{best_of, evaluate_all};
 use super::search_space::{Bounds, Optimum};
 use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use rayon::prelude::*;
 
 /// GA settings. [`Default`] gives the seeds' (population 200, 80 generations, pc 0.8, pm 0.05).
 #[derive(Debug, Clone, PartialEq)]
@@ -118,28 +118,11 @@ impl Ga {
                     .collect(),
             })
             .collect();
-        let evaluate = |pop: &[Vec<f64>]| -> Vec<f64> {
-            pop.par_iter()
-                .map(|x| {
-                    let c = cost(x);
-                    if c.is_nan() {
-                        f64::INFINITY
-                    } else {
-                        c
-                    }
-                })
-                .collect()
-        };
+        let evaluate = |pop: &[Vec<f64>]| evaluate_all(&cost, pop);
         let mut costs = evaluate(&pop);
         let mut evaluations = pop.len();
         let mut trace = Vec::with_capacity(self.generations + 1);
-        let best_of = |costs: &[f64]| {
-            costs
-                .iter()
-                .enumerate()
-                .min_by(|a, b| a.1.total_cmp(b.1))
-                .map_or(0, |(i, _)| i)
-        };
+        let best_of = |costs: &[f64]| best_of(costs).0;
         let mut best = best_of(&costs);
         let mut best_x = pop[best].clone();
         let mut best_cost = costs[best];
