@@ -216,7 +216,8 @@ impl Controller for FuzzyPid {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pid::tests::{io, Reference};
+    use crate::pid::tests::Reference;
+    use plantlab_shared::params::LoopIo;
     use proptest::prelude::*;
 
     /// Membership of `x` in the triangular set centred at `centre` (half-width 1).
@@ -269,7 +270,7 @@ mod tests {
     }
 
     fn params() -> FuzzyPidParams {
-        let mut p = FuzzyPidParams::seed5(io());
+        let mut p = FuzzyPidParams::seed5(LoopIo::LAB_1KHZ);
         // A faster loop than the seed's base gains, so that the tables are exercised.
         p.kp0 = 2.0;
         p.dkp = 0.5;

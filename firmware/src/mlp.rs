@@ -109,15 +109,7 @@ pub(crate) mod tests {
     use proptest::prelude::*;
 
     pub(crate) fn params() -> MlpParams {
-        let io = LoopIo {
-            dt_s: 1e-4,
-            sensor_lsb: 1e-7,
-            dac_lsb: 180.0 / 65_535.0,
-            u_min: -30.0,
-            u_max: 150.0,
-            u_safe: 0.0,
-        };
-        MlpParams::untrained(io, 0x2545_f491)
+        MlpParams::untrained(LoopIo::PIEZO_10KHZ, 0x2545_f491)
     }
 
     /// The network in f64, from the equations.

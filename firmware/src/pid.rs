@@ -189,20 +189,9 @@ pub(crate) mod tests {
     use plantlab_shared::params::LoopIo;
     use proptest::prelude::*;
 
-    pub(crate) fn io() -> LoopIo {
-        LoopIo {
-            dt_s: 1e-3,
-            sensor_lsb: 1e-6,
-            dac_lsb: 1e-3,
-            u_min: -5.0,
-            u_max: 10.0,
-            u_safe: 0.0,
-        }
-    }
-
     pub(crate) fn params() -> PidParams {
         PidParams {
-            io: io(),
+            io: LoopIo::LAB_1KHZ,
             kp: 2.0,
             ki_per_s: 40.0,
             kd_s: 0.05,

@@ -161,13 +161,12 @@ impl Controller for SlidingMode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pid::tests::io;
-    use plantlab_shared::params::SecondOrderModel;
+    use plantlab_shared::params::{LoopIo, SecondOrderModel};
     use proptest::prelude::*;
 
     /// An interceptor-like loop: drive 0–100 %, output in degrees, one count 1e-4 °.
     fn params() -> SlidingModeParams {
-        let mut io = io();
+        let mut io = LoopIo::LAB_1KHZ;
         (io.sensor_lsb, io.dac_lsb, io.u_min, io.u_max, io.u_safe) = (1e-4, 1e-3, 0.0, 100.0, 0.0);
         SlidingModeParams {
             io,

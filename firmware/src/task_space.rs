@@ -490,15 +490,7 @@ mod tests {
     }
 
     fn rbf() -> FrictionCompensation {
-        FrictionCompensation::Rbf(RbfParams {
-            centres: 25,
-            omega_max_rad_s: 3.0,
-            width_rad_s: 0.25,
-            gain: 2.0,
-            leakage: 0.0,
-            weight_limit_nm: 0.2,
-            lambda_per_s: 20.0,
-        })
+        FrictionCompensation::Rbf(RbfParams::LAB_ARM)
     }
 
     #[test]

@@ -81,31 +81,6 @@ pub fn arm_script(steps: usize) -> Vec<Sensor> {
         .collect()
 }
 
-/// A loop in SI units: 1 kHz, 1 µm counts, a 1 mV DAC, −5…10 V.
-fn loop_io() -> LoopIo {
-    LoopIo {
-        dt_s: 1e-3,
-        sensor_lsb: 1e-6,
-        dac_lsb: 1e-3,
-        u_min: -5.0,
-        u_max: 10.0,
-        u_safe: 0.0,
-    }
-}
-
-/// The seed-5 actuator's loop: 10 kHz, 0.1 µm counts, a semi-bipolar −30…150 V drive in 16-bit
-/// counts (as the seed-1 stage: the valleys after a cycle need a negative drive).
-fn play_io() -> LoopIo {
-    LoopIo {
-        dt_s: 1e-4,
-        sensor_lsb: 1e-7,
-        dac_lsb: 180.0 / 65_535.0,
-        u_min: -30.0,
-        u_max: 150.0,
-        u_safe: 0.0,
-    }
-}
-
 /// A seed-5-like actuator for the Prandtl–Ishlinskii inverse: 10 play operators 15 V apart,
 /// 3.6 µm/V in all.
 pub fn seed5_play_model() -> PrandtlIshlinskiiModel {
@@ -126,13 +101,13 @@ pub fn seed5_play_model() -> PrandtlIshlinskiiModel {
 pub fn law_scripts(steps: usize) -> Vec<LawScript> {
     let piezo = PiezoStageParams::seed1(true);
     let pid = PidParams {
-        io: loop_io(),
+        io: LoopIo::LAB_1KHZ,
         kp: 2.0,
         ki_per_s: 40.0,
         kd_s: 0.05,
         derivative_filter_s: 5e-3,
     };
-    let mut fuzzy = FuzzyPidParams::seed5(loop_io());
+    let mut fuzzy = FuzzyPidParams::seed5(LoopIo::LAB_1KHZ);
     fuzzy.e_scale = 3.0e4;
     fuzzy.ec_scale = 3.0e3;
     let sliding = SlidingModeParams {
@@ -141,7 +116,7 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
             sensor_lsb: 1e-4,
             u_min: 0.0,
             u_max: 100.0,
-            ..loop_io()
+            ..LoopIo::LAB_1KHZ
         },
         lambda_per_s: 8.0,
         lambda_i_per_s2: 16.0,
@@ -156,7 +131,7 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
         derivative_filter_s: 10e-3,
     };
     let play = PrandtlIshlinskiiParams {
-        io: play_io(),
+        io: LoopIo::PIEZO_10KHZ,
         kp_v_per_m: 1e4,
         ki_v_per_m_s: 2e7,
         model: seed5_play_model(),
@@ -165,7 +140,7 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
         io: LoopIo {
             sensor_lsb: 1e-5,
             dac_lsb: 1.0,
-            ..loop_io()
+            ..LoopIo::LAB_1KHZ
         },
         inner_kp: 8.0,
         inner_kd_s: 2.62,
@@ -224,22 +199,17 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
             what: "transpose Jacobian + adaptive RBF compensator (25 centres), 2 joints",
             controller: ControllerConfig::TaskSpace(TaskSpaceParams::lab_arm(
                 TaskSpaceLaw::TransposeJacobian,
-                FrictionCompensation::Rbf(RbfParams {
-                    centres: 25,
-                    omega_max_rad_s: 3.0,
-                    width_rad_s: 0.25,
-                    gain: 2.0,
-                    leakage: 0.0,
-                    weight_limit_nm: 0.2,
-                    lambda_per_s: 20.0,
-                }),
+                FrictionCompensation::Rbf(RbfParams::LAB_ARM),
             )),
             sensors: arm_script(steps),
         },
         LawScript {
             name: "mlp",
             what: "3-12-1 MLP inverse-model feedforward, one axis",
-            controller: ControllerConfig::Mlp(MlpParams::untrained(play_io(), 0x9e37_79b9)),
+            controller: ControllerConfig::Mlp(MlpParams::untrained(
+                LoopIo::PIEZO_10KHZ,
+                0x9e37_79b9,
+            )),
             sensors: tracking_script(steps, 1e-4, 1, 5_000.0),
         },
         LawScript {

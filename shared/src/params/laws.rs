@@ -47,6 +47,27 @@ pub struct LoopIo {
 }
 
 impl LoopIo {
+    /// A lab loop: 1 kHz, 1 µm counts, a 1 mV DAC, −5…10 V, 0 V in failsafe.
+    pub const LAB_1KHZ: LoopIo = LoopIo {
+        dt_s: 1e-3,
+        sensor_lsb: 1e-6,
+        dac_lsb: 1e-3,
+        u_min: -5.0,
+        u_max: 10.0,
+        u_safe: 0.0,
+    };
+
+    /// The seed-5 actuator's loop: 10 kHz, 0.1 µm counts, a semi-bipolar −30…150 V drive in
+    /// 16-bit counts (as the seed-1 stage: the valleys after a cycle need a negative drive).
+    pub const PIEZO_10KHZ: LoopIo = LoopIo {
+        dt_s: 1e-4,
+        sensor_lsb: 1e-7,
+        dac_lsb: 180.0 / 65_535.0,
+        u_min: -30.0,
+        u_max: 150.0,
+        u_safe: 0.0,
+    };
+
     /// Check every field (reported as `io.FIELD`).
     pub fn validate(&self) -> Result<(), InvalidParam> {
         check(self.dt_s > 0.0 && self.dt_s <= 1.0, "io.dt_s", self.dt_s)?;
@@ -504,6 +525,18 @@ pub struct RbfParams {
 }
 
 impl RbfParams {
+    /// The lab arm's compensator: 25 centres per joint over ±3 rad/s, σ = 0.25 rad/s, Γ = 2, no
+    /// leakage, weights within ±0.2 N·m, λ = 20 /s.
+    pub const LAB_ARM: RbfParams = RbfParams {
+        centres: 25,
+        omega_max_rad_s: 3.0,
+        width_rad_s: 0.25,
+        gain: 2.0,
+        leakage: 0.0,
+        weight_limit_nm: 0.2,
+        lambda_per_s: 20.0,
+    };
+
     fn validate(&self) -> Result<(), InvalidParam> {
         let n = self.centres as usize;
         check(
