@@ -9,6 +9,7 @@
 //! - [`hil`]: `plantlab hil`, one HIL run of any plant with effects and faults.
 //! - [`identify`]: identification methods and their search spaces.
 //! - [`diagnose`]: the sim-to-real gap diagnosis.
+//! - [`reproduce`]: each seed paper's study end to end, as a report with plots.
 
 pub mod bench;
 pub mod demo;
@@ -17,5 +18,6 @@ pub mod hil;
 pub mod identify;
 pub mod law_cost;
 pub mod plot;
+pub mod reproduce;
 pub mod table;
 pub mod tuning;

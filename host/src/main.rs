@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_hil::transport::LinkError;
 use plantlab_host::diagnose::{self, DiagnoseError};
-use plantlab_host::{bench, demo, hil, identify};
+use plantlab_host::{bench, demo, hil, identify, reproduce};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -123,6 +123,29 @@ enum Command {
     },
     /// Sim-to-real gap diagnosis: where the nominal's error lies and which effect explains it.
     Diagnose(DiagnoseArgs),
+    /// Re-run a seed paper's whole study (identify, design, HIL runs, comparison with the
+    /// paper, sim-to-real diagnosis) into OUT/report.md with plots, CSV runs and TOML models.
+    Reproduce {
+        /// The study: piezo-stage (seed 1), arm-lugre (2), inner-outer (3), ship-interceptor (4),
+        /// piezo-actuator (5).
+        #[arg(value_enum, value_name = "SEED")]
+        study: reproduce::Seed,
+        /// Report folder (replaced when the study completes).
+        #[arg(long)]
+        out: PathBuf,
+        /// Where the controllers run: `inproc`, `qemu`, `tcp:HOST:PORT`, or a serial device.
+        #[arg(long, default_value = "inproc")]
+        firmware: String,
+        /// Baud rate of a serial device.
+        #[arg(long, default_value_t = 115_200)]
+        baud: u32,
+        /// The shortened study (smaller searches, shorter runs; the same steps).
+        #[arg(long)]
+        short: bool,
+        /// Seed of the sensor noise and the stochastic searches.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 #[derive(clap::Args)]
@@ -279,6 +302,36 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Diagnose(args) => run_diagnose(args),
+        Command::Reproduce {
+            study,
+            out,
+            firmware,
+            baud,
+            short,
+            seed,
+        } => {
+            let opts = reproduce::StudyOptions {
+                firmware: FirmwareChoice::parse(&firmware, baud),
+                out,
+                length: if short {
+                    reproduce::Length::Short
+                } else {
+                    reproduce::Length::Full
+                },
+                seed,
+            };
+            let summary = reproduce::reproduce(study, opts, |line| eprintln!("{line}"))?;
+            println!(
+                "wrote {} ({} files) in {:.1} s",
+                summary.report.display(),
+                summary.files.len(),
+                summary.wall_s
+            );
+            if let Some(v) = &summary.verdict {
+                println!("sim-to-real verdict: {v}");
+            }
+            Ok(())
+        }
     }
 }
 

@@ -1,0 +1,363 @@
+//! `plantlab reproduce SEED`: each seed paper's whole study — identify, design, run in HIL,
+//! compare — as `report.md` with tables, SVG plots, the CSV runs and the identified TOML, ending in
+//! a sim-to-real section (the run on the "real" plant diagnosed against the nominal design model).
+//!
+//! - [`piezo_stage`]: seed 1, the XY piezo stage (PSO Bouc–Wen, inverse feedforward, ZN-tuned PI).
+//! - [`arm_lugre`]: seed 2, the arm with LuGre friction (CFA/GSO identification, task-space laws).
+//! - [`inner_outer`]: seed 3, pendulum and 1-DOF multirotor (inner PD, ARX of the inner loop, outer PI).
+//! - [`ship_interceptor`]: seed 4, the ship's trim under a stern interceptor (GA vs LS, PID vs SMC).
+//! - [`piezo_actuator`]: seed 5, the amplified piezo actuator (FRF, PI/BP/GA-BP hysteresis, fuzzy PID).
+//!
+//! A study is built in a temporary folder beside `--out` and renamed into place when complete, so
+//! an interrupted or failed study leaves no half-written report.
+
+pub mod arm_lugre;
+pub mod inner_outer;
+pub mod piezo_actuator;
+pub mod piezo_stage;
+pub mod ship_interceptor;
+
+use crate::diagnose::{self, data::Record, Diagnosis, NominalSpec};
+use crate::plot::{write_svg, Panel};
+use plantlab_hil::record::{write_atomically, write_run_csv, RunMeta};
+use plantlab_hil::runner::{RunStats, Sample};
+use plantlab_hil::session::FirmwareChoice;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The seed studies `plantlab reproduce` knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Seed {
+    /// Seed 1: XY piezo stage — PSO Bouc–Wen identification, inverse feedforward + ZN-tuned PI.
+    PiezoStage,
+    /// Seed 2: robot arm with LuGre friction — CFA/GSO identification, task-space laws.
+    ArmLugre,
+    /// Seed 3: inner–outer loops — inverted pendulum and 1-DOF multirotor.
+    InnerOuter,
+    /// Seed 4: ship trim under a stern interceptor — GA vs LS identification, PID vs SMC.
+    ShipInterceptor,
+    /// Seed 5: amplified linear piezo actuator — FRF, PI/BP/GA-BP hysteresis, GA-BP fuzzy PID.
+    PiezoActuator,
+}
+
+impl Seed {
+    /// All studies, in seed order.
+    pub const ALL: [Seed; 5] = [
+        Seed::PiezoStage,
+        Seed::ArmLugre,
+        Seed::InnerOuter,
+        Seed::ShipInterceptor,
+        Seed::PiezoActuator,
+    ];
+
+    /// The command-line name, e.g. `piezo-stage`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Seed::PiezoStage => "piezo-stage",
+            Seed::ArmLugre => "arm-lugre",
+            Seed::InnerOuter => "inner-outer",
+            Seed::ShipInterceptor => "ship-interceptor",
+            Seed::PiezoActuator => "piezo-actuator",
+        }
+    }
+
+    /// The report's title.
+    pub fn title(self) -> &'static str {
+        match self {
+            Seed::PiezoStage => "Seed 1 — XY piezo nano-positioning stage",
+            Seed::ArmLugre => "Seed 2 — robot arm with LuGre friction, task-space control",
+            Seed::InnerOuter => {
+                "Seed 3 — inner–outer loops: inverted pendulum and 1-DOF multirotor"
+            }
+            Seed::ShipInterceptor => "Seed 4 — ship trim under a stern interceptor",
+            Seed::PiezoActuator => "Seed 5 — linear piezo actuator with an amplifying mechanism",
+        }
+    }
+
+    fn run(self, study: &mut Study) -> anyhow::Result<()> {
+        match self {
+            Seed::PiezoStage => piezo_stage::reproduce(study),
+            Seed::ArmLugre => arm_lugre::reproduce(study),
+            Seed::InnerOuter => inner_outer::reproduce(study),
+            Seed::ShipInterceptor => ship_interceptor::reproduce(study),
+            Seed::PiezoActuator => piezo_actuator::reproduce(study),
+        }
+    }
+}
+
+/// How long a study runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Length {
+    /// The paper's study at the paper's sizes (iterations, durations, test counts).
+    Full,
+    /// A shortened study with the same steps, for tests (smaller searches, shorter runs).
+    Short,
+}
+
+/// Settings of one `reproduce` run.
+#[derive(Debug, Clone)]
+pub struct StudyOptions {
+    /// Where the firmware runs.
+    pub firmware: FirmwareChoice,
+    /// The report folder (replaced when the study completes).
+    pub out: PathBuf,
+    /// Full or shortened study.
+    pub length: Length,
+    /// Seed of the sensor noise and the stochastic searches.
+    pub seed: u64,
+}
+
+/// What a finished study gives back to the caller.
+#[derive(Debug, Clone)]
+pub struct StudySummary {
+    /// The report (`OUT/report.md`).
+    pub report: PathBuf,
+    /// Wall time of the whole study, in s.
+    pub wall_s: f64,
+    /// The files written beside the report, relative to OUT.
+    pub files: Vec<String>,
+    /// The sim-to-real verdict (effect name), when the study diagnosed one.
+    pub verdict: Option<String>,
+}
+
+/// A study in progress: its options, the report text and the files written so far (in a
+/// temporary folder until [`Study::finish`]).
+pub struct Study {
+    /// The options the study runs with.
+    pub opts: StudyOptions,
+    seed: Seed,
+    dir: PathBuf,
+    markdown: String,
+    files: Vec<String>,
+    verdict: Option<String>,
+    started: Instant,
+    note: Box<dyn FnMut(&str)>,
+}
+
+/// A Markdown table: `header`, then one row per entry of `rows`.
+pub fn markdown_table(header: &[&str], rows: &[Vec<String>]) -> String {
+    let mut s = format!("| {} |\n|", header.join(" | "));
+    s.push_str(&"---|".repeat(header.len()));
+    s.push('\n');
+    for row in rows {
+        let _ = writeln!(s, "| {} |", row.join(" | "));
+    }
+    s
+}
+
+impl Study {
+    fn new(seed: Seed, opts: StudyOptions, note: Box<dyn FnMut(&str)>) -> anyhow::Result<Study> {
+        let parent = opts
+            .out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let name = opts
+            .out
+            .file_name()
+            .map_or("reproduce".into(), |n| n.to_string_lossy().into_owned());
+        let dir = parent.join(format!(".{name}.{}.tmp", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir)?;
+        let mut markdown = format!("# {}\n\n", seed.title());
+        let _ = writeln!(
+            markdown,
+            "`plantlab reproduce {}` — firmware: {}, study: {}.\n",
+            seed.name(),
+            firmware_name(&opts.firmware),
+            match opts.length {
+                Length::Full => "full",
+                Length::Short => "shortened",
+            }
+        );
+        Ok(Study {
+            opts,
+            seed,
+            dir,
+            markdown,
+            files: Vec::new(),
+            verdict: None,
+            started: Instant::now(),
+            note,
+        })
+    }
+
+    /// Whether this is the shortened study.
+    pub fn is_short(&self) -> bool {
+        self.opts.length == Length::Short
+    }
+
+    /// Report a progress line (to stderr on the command line).
+    pub fn note(&mut self, line: &str) {
+        (self.note)(line);
+    }
+
+    /// Start a section `## heading`.
+    pub fn section(&mut self, heading: &str) {
+        let _ = writeln!(self.markdown, "## {heading}\n");
+    }
+
+    /// A paragraph of Markdown text.
+    pub fn paragraph(&mut self, text: &str) {
+        let _ = writeln!(self.markdown, "{}\n", text.trim_end());
+    }
+
+    /// A Markdown table (see [`markdown_table`]).
+    pub fn table(&mut self, header: &[&str], rows: &[Vec<String>]) {
+        let table = markdown_table(header, rows);
+        let _ = writeln!(self.markdown, "{table}");
+    }
+
+    /// The path of `name` inside the study's folder (for writers that take a path).
+    pub fn path(&mut self, name: &str) -> PathBuf {
+        self.files.push(name.to_string());
+        self.dir.join(name)
+    }
+
+    /// Write a file `name` (e.g. the identified TOML) into the study's folder.
+    pub fn write_file(&mut self, name: &str, bytes: &[u8]) -> anyhow::Result<()> {
+        let path = self.path(name);
+        write_atomically(&path, bytes)?;
+        Ok(())
+    }
+
+    /// Draw `panels` into `name` (an `.svg`) and show it in the report.
+    pub fn plot(&mut self, name: &str, title: &str, panels: &[Panel]) -> anyhow::Result<()> {
+        let path = self.path(name);
+        write_svg(&path, title, panels)?;
+        let _ = writeln!(self.markdown, "![{title}]({name})\n");
+        Ok(())
+    }
+
+    /// Write one HIL run as CSV `name` (`nu` inputs, `ny` outputs), with this study's firmware
+    /// and seed in its metadata.
+    pub fn run_csv(
+        &mut self,
+        name: &str,
+        meta: RunMeta,
+        nu: usize,
+        ny: usize,
+        samples: &[Sample],
+        stats: &RunStats,
+    ) -> anyhow::Result<()> {
+        let path = self.path(name);
+        write_run_csv(&path, &meta, nu, ny, samples, stats)?;
+        Ok(())
+    }
+
+    /// The sim-to-real section: diagnose `real` (the run on the simulator with `effects`, the
+    /// effects the seed's rig is known to have) against `nominal`, the design model. Writes
+    /// `sim_to_real/diagnosis.json` and `sim_to_real/report.md` with its plots.
+    pub fn sim_to_real(
+        &mut self,
+        effects: &str,
+        real: Record,
+        holdout: Option<Record>,
+        nominal: &NominalSpec,
+    ) -> anyhow::Result<Diagnosis> {
+        self.note("sim-to-real: diagnosing the run on the \"real\" plant");
+        let (d, traces) = diagnose::diagnose(real, holdout, nominal)?;
+        let dir = self.dir.join("sim_to_real");
+        diagnose::report::write_report(&dir, &d, &traces)?;
+        let json = serde_json::to_string_pretty(&d)?;
+        write_atomically(&dir.join("diagnosis.json"), json.as_bytes())?;
+        self.files.push("sim_to_real/report.md".into());
+        self.files.push("sim_to_real/diagnosis.json".into());
+        self.section("Sim-to-real: the \"real\" plant against the design model");
+        self.paragraph(&format!(
+            "The \"real\" plant is the simulator with the effects the seed's rig is known to \
+             have: {effects}. The design model is the nominal: {}. The diagnosis ({}) judges \
+             every candidate on held-out data, in free run.",
+            d.nominal, d.split
+        ));
+        let rows: Vec<Vec<String>> = d
+            .candidates
+            .iter()
+            .take(5)
+            .map(|c| {
+                vec![
+                    c.effect.clone(),
+                    format!("{:.1} %", 100.0 * c.reduction),
+                    format!("{:.3e}", c.holdout_rms_after),
+                    format!("{:.1}", c.delta_bic),
+                    format!("{:.2}", c.confidence),
+                ]
+            })
+            .collect();
+        self.table(
+            &[
+                "candidate effect",
+                "held-out gap reduction",
+                "held-out RMS after",
+                "ΔBIC",
+                "confidence",
+            ],
+            &rows,
+        );
+        self.paragraph(&format!(
+            "Nominal held-out RMS {:.3e} (NRMSE {:.3}). **Verdict: `{}`** (confidence {:.2}, \
+             gap reduction {:.1} %): {} Full diagnosis: [sim_to_real/report.md](sim_to_real/report.md), \
+             JSON: `sim_to_real/diagnosis.json`.",
+            d.gap.rms,
+            d.gap.nrmse,
+            d.verdict.effect,
+            d.verdict.confidence,
+            100.0 * d.verdict.reduction,
+            d.verdict.reason
+        ));
+        self.verdict = Some(d.verdict.effect.clone());
+        Ok(d)
+    }
+
+    fn finish(mut self) -> anyhow::Result<StudySummary> {
+        let wall_s = self.started.elapsed().as_secs_f64();
+        self.section("Files and wall time");
+        let listing: String = self.files.iter().map(|f| format!("- `{f}`\n")).collect();
+        self.paragraph(&listing);
+        self.paragraph(&format!(
+            "Wall time of the study: {wall_s:.1} s (`plantlab reproduce {}`, firmware {}).",
+            self.seed.name(),
+            firmware_name(&self.opts.firmware)
+        ));
+        write_atomically(&self.dir.join("report.md"), self.markdown.as_bytes())?;
+        let out = self.opts.out.clone();
+        if out.exists() {
+            std::fs::remove_dir_all(&out)?;
+        }
+        std::fs::rename(&self.dir, &out)?;
+        Ok(StudySummary {
+            report: out.join("report.md"),
+            wall_s,
+            files: std::mem::take(&mut self.files),
+            verdict: self.verdict.take(),
+        })
+    }
+}
+
+impl Drop for Study {
+    fn drop(&mut self) {
+        // After `finish` the folder has been renamed away; otherwise drop the partial study.
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn firmware_name(f: &FirmwareChoice) -> String {
+    match f {
+        FirmwareChoice::InProcess => "inproc".into(),
+        FirmwareChoice::Qemu { .. } => "qemu".into(),
+        FirmwareChoice::Tcp { addr } => format!("tcp:{addr}"),
+        FirmwareChoice::Serial { port, baud } => format!("{port} at {baud} Bd"),
+    }
+}
+
+/// Run the study of `seed` with `opts`; `note` receives progress lines.
+pub fn reproduce(
+    seed: Seed,
+    opts: StudyOptions,
+    note: impl FnMut(&str) + 'static,
+) -> anyhow::Result<StudySummary> {
+    let mut study = Study::new(seed, opts, Box::new(note))?;
+    seed.run(&mut study)?;
+    study.finish()
+}
