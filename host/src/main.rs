@@ -123,6 +123,26 @@ enum Command {
     },
     /// Sim-to-real gap diagnosis: where the nominal's error lies and which effect explains it.
     Diagnose(DiagnoseArgs),
+    /// The diagnosis checked blind: simulated machines with withheld effects, a confusion matrix,
+    /// accuracy, false attributions, gap reduction, parameter recovery and calibration.
+    DiagnoseSuite {
+        /// The reduced suite (one machine, one level, one excitation: about 14 cases).
+        #[arg(long)]
+        reduced: bool,
+        /// Also print one line per case (truth, verdict, reduction, reason).
+        #[arg(long)]
+        cases: bool,
+        /// Write every case and the figures as JSON (plantlab.diagnose_suite/1) to FILE.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Diagnose case N alone (its index in the `--cases` listing) and write its record
+        /// (`case.csv`) and its diagnosis report into --report DIR.
+        #[arg(long, requires = "report")]
+        case: Option<usize>,
+        /// The folder of `--case`'s record and report.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
     /// Re-run a seed paper's whole study (identify, design, HIL runs, comparison with the
     /// paper, sim-to-real diagnosis) into OUT/report.md with plots, CSV runs and TOML models.
     Reproduce {
@@ -302,6 +322,39 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Diagnose(args) => run_diagnose(args),
+        Command::DiagnoseSuite {
+            reduced,
+            cases,
+            json,
+            case,
+            report,
+        } => {
+            use diagnose::suite;
+            let size = if reduced {
+                suite::SuiteSize::Reduced
+            } else {
+                suite::SuiteSize::Full
+            };
+            if let (Some(index), Some(dir)) = (case, &report) {
+                return run_suite_case(size, index, dir);
+            }
+            let bar = identify::progress::bar(suite::cases(size).len() as u64, "diagnose-suite");
+            let summary = suite::run_suite(size, &|done, _| bar.set_position(done as u64))?;
+            bar.finish_and_clear();
+            if let Some(path) = &json {
+                plantlab_hil::record::write_atomically(
+                    path,
+                    serde_json::to_string_pretty(&summary)?.as_bytes(),
+                )
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            if cases {
+                print!("{}", suite::case_lines(&summary));
+            }
+            print!("{}", suite::confusion_table(&summary));
+            print!("{}", suite::summary_lines(&summary));
+            Ok(())
+        }
         Command::Reproduce {
             study,
             out,
@@ -333,6 +386,34 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// `diagnose-suite --case N --report DIR`: one case's record, report and verdict.
+fn run_suite_case(
+    size: diagnose::suite::SuiteSize,
+    index: usize,
+    dir: &std::path::Path,
+) -> anyhow::Result<()> {
+    let (case, rec, d, traces) = diagnose::suite::diagnose_case(size, index)?;
+    diagnose::report::write_report(dir, &d, &traces)
+        .with_context(|| format!("cannot write the report to {}", dir.display()))?;
+    let mut csv = String::from("t,u,y\n");
+    for (k, (u, y)) in rec.u.iter().zip(&rec.y).enumerate() {
+        csv.push_str(&format!("{},{u},{y}\n", rec.t0_s + k as f64 * rec.dt_s));
+    }
+    plantlab_hil::record::write_atomically(&dir.join("case.csv"), csv.as_bytes())?;
+    println!(
+        "case {index}: {} with {:?} ({:?}, seed {}) -> verdict {} ({:.1} %): {}",
+        case.plant,
+        case.effects,
+        case.excitation,
+        case.seed,
+        d.verdict.effect,
+        100.0 * d.verdict.reduction,
+        d.verdict.reason
+    );
+    println!("wrote {}", dir.display());
+    Ok(())
 }
 
 fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {

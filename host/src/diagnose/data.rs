@@ -94,6 +94,17 @@ impl Record {
         }
     }
 
+    /// This record followed by `next` (the samples of both, in turn; time origin of this one).
+    pub fn followed_by(&self, next: &Record) -> Record {
+        Record {
+            name: next.name.clone(),
+            dt_s: self.dt_s,
+            t0_s: self.t0_s,
+            u: self.u.iter().chain(&next.u).copied().collect(),
+            y: self.y.iter().chain(&next.y).copied().collect(),
+        }
+    }
+
     /// Read a CSV with columns `t` (s), `u` and `y` (or `u0`, `y0`: the first channel); with
     /// `channel = Some(i)`, the columns `u{i}` and `y{i}` of a multi-channel record.
     pub fn read(path: &Path, channel: Option<usize>) -> Result<Record, DataError> {
@@ -155,6 +166,10 @@ pub struct Split {
     pub train: Record,
     /// The part all judgements are made on.
     pub holdout: Record,
+    /// For a split in time, the samples just before the holdout (the training part): a free run
+    /// goes through them to reach the holdout in the machine's state, rather than starting it
+    /// from rest at noisy measured outputs. They are never scored.
+    pub lead: Option<Record>,
     /// Where the holdout comes from, in words.
     pub description: String,
 }
@@ -186,6 +201,7 @@ pub fn split(real: Record, holdout: Option<Record>) -> Result<Split, DataError> 
             Ok(Split {
                 train: real,
                 holdout: h,
+                lead: None,
                 description,
             })
         }
@@ -208,6 +224,7 @@ pub fn split(real: Record, holdout: Option<Record>) -> Result<Split, DataError> 
                 ),
                 train: real.slice(0..cut),
                 holdout: real.slice(cut..n),
+                lead: Some(real.slice(0..cut)),
             })
         }
     }

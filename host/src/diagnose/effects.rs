@@ -53,6 +53,9 @@ pub struct Context {
     pub y_range: (f64, f64),
     /// Sample period, s.
     pub dt_s: f64,
+    /// The lattice (step, a point on it) the measured output lies on, when it is read by a
+    /// quantizing sensor (see [`output_lattice`]).
+    pub y_lattice: Option<(f64, f64)>,
 }
 
 fn range(x: &[f64]) -> (f64, f64) {
@@ -73,8 +76,89 @@ impl Context {
             u_range: range(&train.u),
             y_range: range(&train.y),
             dt_s: train.dt_s,
+            y_lattice: output_lattice(&train.y),
         }
     }
+}
+
+/// Histogram bins over the output's span for the lattice search (its finest step is a few bins).
+const LATTICE_BINS: usize = 1 << 14;
+/// Zero padding of the histogram before its transform (finer frequency grid, less scalloping).
+const LATTICE_PAD: usize = 4;
+/// Coarsest lattice searched, in steps over the output's span.
+const LATTICE_MIN_STEPS: usize = 8;
+/// Concentration (mean resultant length of the output's phase on the lattice) above which the
+/// output counts as read on that lattice; the transform's peak must reach half of it.
+const LATTICE_MIN_CONCENTRATION: f64 = 0.8;
+
+/// Mean resultant length and mean phase of `y` wrapped on a lattice of `step`: 1 when every
+/// sample sits on `offset + k·step`, near 0 for a smooth signal.
+fn lattice_concentration(y: &[f64], step: f64) -> (f64, f64) {
+    let (mut c, mut s) = (0.0, 0.0);
+    for &v in y {
+        let (sin, cos) = (std::f64::consts::TAU * v / step).sin_cos();
+        c += cos;
+        s += sin;
+    }
+    let n = y.len().max(1) as f64;
+    ((c * c + s * s).sqrt() / n, s.atan2(c))
+}
+
+/// The coarsest lattice `offset + k·step` the samples `y` sit on (a quantizing sensor's
+/// resolution, blurred a little by noise after it), or `None` for a smooth signal. The
+/// concentration of y's phase on a lattice is the magnitude of the Fourier transform of y's
+/// histogram at the lattice's frequency: the lowest strong peak of that transform is refined by
+/// golden-section search on the samples themselves (divisors of the step fit as well, multiples
+/// do not, hence the coarsest).
+pub fn output_lattice(y: &[f64]) -> Option<(f64, f64)> {
+    use rustfft::num_complex::Complex;
+    let (lo, hi) = range(y);
+    let span = hi - lo;
+    if !(span.is_finite() && span > 0.0) || y.len() < 16 {
+        return None;
+    }
+    let centred: Vec<f64> = y.iter().map(|v| v - lo).collect();
+    let width = span * (1.0 + 1e-9) / LATTICE_BINS as f64;
+    let padded = LATTICE_BINS * LATTICE_PAD;
+    let mut hist = vec![Complex::new(0.0, 0.0); padded];
+    for v in &centred {
+        let bin = ((v / width) as usize).min(LATTICE_BINS - 1);
+        hist[bin].re += 1.0;
+    }
+    rustfft::FftPlanner::new()
+        .plan_fft_forward(padded)
+        .process(&mut hist);
+    let n = y.len() as f64;
+    let period = width * padded as f64;
+    // Lattices of at least LATTICE_MIN_STEPS steps over the span and at least 4 bins a step.
+    let first = LATTICE_MIN_STEPS * LATTICE_PAD;
+    let last = padded / 4;
+    let strength = |j: usize| hist[j].norm() / n;
+    // Local peaks strong enough, coarsest first; a few levels held long give false peaks at
+    // coarse steps, which the refinement on the samples rejects.
+    (first..last)
+        .filter(|&j| {
+            strength(j) >= 0.5 * LATTICE_MIN_CONCENTRATION
+                && strength(j) >= strength(j - 1)
+                && strength(j) >= strength(j + 1)
+        })
+        .find_map(|j| {
+            let f = |q: f64| -lattice_concentration(&centred, q).0;
+            let (mut a, mut b) = (period / (j as f64 + 1.0), period / (j as f64 - 1.0));
+            let g = (5f64.sqrt() - 1.0) / 2.0;
+            for _ in 0..40 {
+                let (x1, x2) = (b - g * (b - a), a + g * (b - a));
+                if f(x1) < f(x2) {
+                    b = x2;
+                } else {
+                    a = x1;
+                }
+            }
+            let best = 0.5 * (a + b);
+            let (r, phase) = lattice_concentration(&centred, best);
+            (r >= LATTICE_MIN_CONCENTRATION)
+                .then(|| (best, lo + best * phase / std::f64::consts::TAU))
+        })
 }
 
 /// Discrete pole of a first-order lag with time constant `tau` samples.
@@ -216,11 +300,14 @@ impl Augmentation for Effect {
                 s.nb += 2;
             }
             Effect::CubicStiffness => s.feedback = Some((Feedback::Cubic, fb_lags)),
-            Effect::Quantization => {
-                s.input = InputMap::Quantization {
-                    step: log_span(p[0], 1e-3, 0.2) * du,
+            Effect::Quantization => match ctx.y_lattice {
+                Some((step, offset)) => s.output = OutputMap::Quantize { step, offset },
+                None => {
+                    s.input = InputMap::Quantization {
+                        step: log_span(p[0], 1e-3, 0.2) * du,
+                    }
                 }
-            }
+            },
             Effect::Drift => s.exogenous.push(Exogenous::Trend),
             // Not among the candidates (see `ALL_EFFECTS`): the nominal as it is.
             Effect::SensorNoise | Effect::ParameterMismatch => {}
@@ -313,15 +400,15 @@ impl Augmentation for Effect {
             (Effect::Creep, _, _, _, Some(Exogenous::SlowFilter { pole })) => {
                 put("tau_s", -ctx.dt_s / pole.ln());
             }
-            (Effect::Resonance, ..) => {
-                put("added_poles", 2.0);
-            }
             (Effect::CubicStiffness, ..) => {
                 let (v, sd) = feedback_sum(1, 0);
                 put("cubic_gain", v);
                 put("cubic_gain_std", sd);
             }
             (Effect::Quantization, InputMap::Quantization { step }, ..) => put("step", *step),
+            (Effect::Quantization, _, OutputMap::Quantize { step, .. }, ..) => {
+                put("sensor_step", *step)
+            }
             (Effect::Drift, ..) => {
                 let i = fitted.model.theta.len() - 2;
                 put("trend_per_s", fitted.model.theta[i] / sc.span_s);
@@ -465,7 +552,19 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
     }
     let structure = effect.build(ctx, &p, variant);
     let fitted = fit(&structure, train, &ctx.scales, FINAL_PASSES)?;
-    let params = effect.describe(ctx, &fitted);
+    let mut params = effect.describe(ctx, &fitted);
+    if effect == Effect::Resonance {
+        // Two more poles fit any extra dynamics; a resonance only when they are a lightly
+        // damped pair the nominal's structure does not have.
+        let base = fit(&ctx.base, train, &ctx.scales, FINAL_PASSES)?;
+        let mode = added_mode(
+            &base.model.theta[..ctx.base.na],
+            &fitted.model.theta[..structure.na],
+            ctx.dt_s,
+        )?;
+        params.insert("frequency_hz".into(), mode.0);
+        params.insert("damping_ratio".into(), mode.1);
+    }
     Some(EffectFit {
         effect,
         variant: effect.variants()[variant].to_owned(),
@@ -473,6 +572,52 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
         params,
         fitted,
     })
+}
+
+/// Damping ratio below which a complex pole pair counts as a resonance.
+const RESONANCE_MAX_DAMPING: f64 = 0.3;
+
+/// Continuous-time (natural frequency in Hz, damping ratio) of each complex pole pair of the
+/// output recursion `y_k = Σ a_i·y_{k−i} + …`, sampled at `dt_s`.
+fn complex_modes(a: &[f64], dt_s: f64) -> Vec<(f64, f64)> {
+    let n = a.len();
+    if n < 2 || a.iter().any(|v| !v.is_finite()) {
+        return Vec::new();
+    }
+    let companion = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+        if i == 0 {
+            a[j]
+        } else {
+            f64::from(u8::from(j + 1 == i))
+        }
+    });
+    companion
+        .complex_eigenvalues()
+        .iter()
+        .filter(|z| z.im > 1e-9 && z.norm() > 0.0)
+        .map(|z| {
+            let s = z.ln() / dt_s;
+            let wn = s.norm();
+            (wn / std::f64::consts::TAU, -s.re / wn)
+        })
+        .collect()
+}
+
+/// The lightly damped mode `augmented` has beyond those of `base` (each base mode takes away
+/// the augmented mode nearest to it in frequency): (frequency Hz, damping ratio), or `None`.
+fn added_mode(base: &[f64], augmented: &[f64], dt_s: f64) -> Option<(f64, f64)> {
+    let mut modes = complex_modes(augmented, dt_s);
+    for (f, _) in complex_modes(base, dt_s) {
+        if let Some(i) = (0..modes.len())
+            .min_by(|&i, &j| (modes[i].0 - f).abs().total_cmp(&(modes[j].0 - f).abs()))
+        {
+            modes.swap_remove(i);
+        }
+    }
+    modes
+        .into_iter()
+        .filter(|m| m.1 < RESONANCE_MAX_DAMPING)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// The generic flexible model: the nominal's structure plus a polynomial NARX in
@@ -486,4 +631,75 @@ pub fn fit_flexible(ctx: &Context, train: &Record) -> Option<Fitted> {
 /// The nominal's own structure refitted (with a constant term): what recalibration alone gives.
 pub fn fit_recalibrated(ctx: &Context, train: &Record) -> Option<Fitted> {
     fit(&ctx.base, train, &ctx.scales, FINAL_PASSES)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// A smooth signal read by a quantizing sensor (a little noise after it) gives back the
+        /// sensor's step and a point of its lattice.
+        #[test]
+        fn lattice_of_a_quantized_reading(step in 1e-3f64..1.0, offset in -1.0f64..1.0, f in 0.001f64..0.05) {
+            let amplitude = 60.0 * step;
+            let y: Vec<f64> = (0..3000)
+                .map(|k| {
+                    let x = amplitude * (f * k as f64).sin() + 0.3 * amplitude * (2.7 * f * k as f64).cos();
+                    offset + step * ((x - offset) / step).round() + 0.01 * step * ((k * 7919 % 13) as f64 / 13.0 - 0.5)
+                })
+                .collect();
+            let (s, o) = output_lattice(&y).expect("a lattice");
+            prop_assert!((s - step).abs() <= 1e-3 * step, "step {s} for {step}");
+            let k = (o - offset) / step;
+            prop_assert!((k - k.round()).abs() <= 0.02, "offset {o} off the lattice at {offset}");
+        }
+    }
+
+    #[test]
+    fn smooth_signal_has_no_lattice() {
+        let y: Vec<f64> = (0..3000)
+            .map(|k| (0.013 * k as f64).sin() + 0.2 * (0.0371 * k as f64).cos())
+            .collect();
+        assert_eq!(output_lattice(&y), None);
+    }
+
+    #[test]
+    fn added_mode_is_the_lightly_damped_pair_beyond_the_nominal() {
+        // A sampled pair with ωn and ζ: poles exp((−ζ ± j·√(1−ζ²))·ωn·dt).
+        let dt = 1e-3;
+        let pair = |f_hz: f64, zeta: f64| {
+            let wn = std::f64::consts::TAU * f_hz;
+            let (re, im) = (-zeta * wn * dt, (1.0 - zeta * zeta).sqrt() * wn * dt);
+            let r = re.exp();
+            // z² − 2r·cos(im)·z + r²: y_k = a1·y_{k−1} + a2·y_{k−2}.
+            [2.0 * r * im.cos(), -r * r]
+        };
+        let nominal = pair(9.0, 0.16);
+        let mode = pair(40.0, 0.02);
+        // The product of the two polynomials, as recursion coefficients.
+        let p = [1.0, -nominal[0], -nominal[1]];
+        let q = [1.0, -mode[0], -mode[1]];
+        let mut prod = [0.0; 5];
+        for (i, a) in p.iter().enumerate() {
+            for (j, b) in q.iter().enumerate() {
+                prod[i + j] += a * b;
+            }
+        }
+        let augmented: Vec<f64> = prod[1..].iter().map(|c| -c).collect();
+        let (f, zeta) = added_mode(&nominal, &augmented, dt).expect("a mode");
+        assert!(
+            (f - 40.0).abs() < 1e-6 && (zeta - 0.02).abs() < 1e-6,
+            "{f} Hz, ζ {zeta}"
+        );
+        // An extra real pole (a lag) is no resonance.
+        let lag = 0.9;
+        let with_lag = [
+            nominal[0] + lag,
+            nominal[1] - lag * nominal[0],
+            -lag * nominal[1],
+        ];
+        assert_eq!(added_mode(&nominal, &with_lag, dt), None);
+    }
 }

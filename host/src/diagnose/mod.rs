@@ -7,6 +7,7 @@
 //! - [`effects`]: the candidate augmentations and their parameter search.
 //! - [`localise`]: the gap by time segment, frequency band and operating region; residual tests.
 //! - [`report`]: Markdown and SVG plots.
+//! - [`suite`]: the blind validation suite over the simulator's plants and effects.
 //!
 //! [`diagnose`] is the library entry point (the CLI and a validation suite call it alike).
 
@@ -16,6 +17,7 @@ pub mod localise;
 pub mod model;
 pub mod nominal;
 pub mod report;
+pub mod suite;
 
 use data::{split, DataError, Record};
 use effects::{fit_effect, fit_flexible, fit_recalibrated, Context, ALL_EFFECTS};
@@ -32,6 +34,15 @@ pub enum NominalSpec {
     TransferFunction(DiscreteTf),
     /// A linear model the tool fits on the training part, order chosen on validation error.
     Linear,
+    /// A model of the diagnosis' family the user already has, e.g. identified on the machine
+    /// before it changed (its coefficients are in the data's units; its scales are replaced by the
+    /// training part's).
+    Identified {
+        /// The model.
+        model: Box<Model>,
+        /// What it is, in words (for the report).
+        description: String,
+    },
 }
 
 /// Why a diagnosis could not be made.
@@ -43,6 +54,9 @@ pub enum DiagnoseError {
     /// Bad or unusable nominal.
     #[error(transparent)]
     Nominal(#[from] NominalError),
+    /// A validation-suite case that cannot be set up (unknown case, machine or effect).
+    #[error("validation suite: {0}")]
+    Suite(String),
 }
 
 /// The schema name of the JSON.
@@ -179,7 +193,7 @@ pub fn diagnose(
     nominal: &NominalSpec,
 ) -> Result<(Diagnosis, Traces), DiagnoseError> {
     let parts = split(real, holdout)?;
-    let (train, hold) = (&parts.train, &parts.holdout);
+    let (train, hold, lead) = (&parts.train, &parts.holdout, parts.lead.as_ref());
     let scales = Scales::of(train);
     let (nominal_model, nominal_text, user_nominal) = match nominal {
         NominalSpec::TransferFunction(tf) => (
@@ -190,6 +204,11 @@ pub fn diagnose(
             ),
             true,
         ),
+        NominalSpec::Identified { model, description } => {
+            let mut m = (**model).clone();
+            m.scales = scales;
+            (m, description.clone(), true)
+        }
         NominalSpec::Linear => {
             let (m, order) = fit_linear(train, &scales)?;
             (
@@ -200,7 +219,7 @@ pub fn diagnose(
         }
     };
     let nominal_hold = nominal_model
-        .simulate(hold)
+        .simulate_after(lead, hold)
         .ok_or_else(|| NominalError::Diverges(hold.name.clone()))?;
     let nominal_train_rms = nominal_model.rms_error(train);
     let before = rms_diff(&nominal_hold, &hold.y).max(1e-300);
@@ -238,7 +257,7 @@ pub fn diagnose(
     });
     let recalibrated = fit_recalibrated(&ctx, train);
     let flexible = fit_flexible(&ctx, train);
-    let held_rms = |m: Option<&Model>| m.map_or(f64::INFINITY, |m| m.rms_error(hold));
+    let held_rms = |m: Option<&Model>| m.map_or(f64::INFINITY, |m| m.rms_error_after(lead, hold));
     let recal_rms = held_rms(recalibrated.as_ref().map(|f| &f.model));
     let flex_rms = held_rms(flexible.as_ref().map(|f| &f.model));
 
@@ -246,7 +265,7 @@ pub fn diagnose(
     let mut scored: Vec<(Candidate, Model)> = fits
         .into_iter()
         .map(|f| {
-            let after = f.fitted.model.rms_error(hold);
+            let after = f.fitted.model.rms_error_after(lead, hold);
             let cand = Candidate {
                 effect: f.effect.name().into(),
                 variant: f.variant.clone(),
@@ -298,7 +317,7 @@ pub fn diagnose(
         .map(|(_, m)| m.clone())
         .unwrap_or_else(|| nominal_model.clone());
     let augmented = chosen
-        .simulate(hold)
+        .simulate_after(lead, hold)
         .unwrap_or_else(|| nominal_hold.clone());
     let location = location_before.localise(&augmented);
     let diagnosis = Diagnosis {

@@ -316,7 +316,8 @@ impl Feedback {
     }
 }
 
-/// The output clip (a tank that overflows, an amplifier at its rail).
+/// The output map: a clip (a tank that overflows, an amplifier at its rail) or the sensor's
+/// resolution.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum OutputMap {
     /// ŷ as computed.
@@ -327,6 +328,14 @@ pub enum OutputMap {
         lo: f64,
         /// Upper limit, unit of y.
         hi: f64,
+    },
+    /// The sensor reads ŷ rounded to the lattice `offset + k·step`; the unrounded value is the
+    /// state that feeds back (the machine moves smoothly, only its reading is coarse).
+    Quantize {
+        /// Resolution, unit of y.
+        step: f64,
+        /// A point of the lattice, unit of y.
+        offset: f64,
     },
 }
 
@@ -552,7 +561,7 @@ impl Structure {
                     let margin = 1e-3 * (hi - lo).abs();
                     rec.y[k] < hi - margin && rec.y[k] > lo + margin
                 }
-                OutputMap::Identity => true,
+                OutputMap::Identity | OutputMap::Quantize { .. } => true,
             })
             .collect();
         let rows = used.len();
@@ -639,7 +648,30 @@ impl Model {
             y.push(yk);
             feats.push(yk, y[k - 1], sig.v[k], s);
         }
+        if let OutputMap::Quantize { step, offset } = st.output {
+            for v in &mut y[start..] {
+                *v = offset + step * ((*v - offset) / step).round();
+            }
+        }
         Some(y)
+    }
+
+    /// Free-run simulation over `rec`, started at the beginning of `lead` when given (the
+    /// samples just before `rec`): only the part over `rec` is returned. `None` when it diverges.
+    pub fn simulate_after(&self, lead: Option<&Record>, rec: &Record) -> Option<Vec<f64>> {
+        match lead {
+            Some(l) => self
+                .simulate(&l.followed_by(rec))
+                .map(|mut y| y.split_off(l.len())),
+            None => self.simulate(rec),
+        }
+    }
+
+    /// Free-run RMS error over `rec`, started at the beginning of `lead` when given (∞ when the
+    /// run diverges).
+    pub fn rms_error_after(&self, lead: Option<&Record>, rec: &Record) -> f64 {
+        self.simulate_after(lead, rec)
+            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &rec.y))
     }
 
     /// Free-run RMS error over `rec` (∞ when the run diverges).

@@ -274,13 +274,22 @@ pub fn fit_linear(train: &Record, scales: &Scales) -> Result<(Model, usize), Nom
         .iter()
         .find(|s| s.1 <= best * (1.0 + ORDER_TOLERANCE))
         .map_or(1, |s| s.0);
-    let fitted = fit(
+    Ok((fit_linear_of_order(train, scales, order)?, order))
+}
+
+/// The linear model of order `order` (delay one sample, a constant term) fitted on `train`.
+pub fn fit_linear_of_order(
+    train: &Record,
+    scales: &Scales,
+    order: usize,
+) -> Result<Model, NominalError> {
+    fit(
         &Structure::linear(order, order, 1),
         train,
         scales,
         REFINE_PASSES,
     )
     .filter(|f| f.train_rms.is_finite())
-    .ok_or_else(|| NominalError::NoFit(train.name.clone()))?;
-    Ok((fitted.model, order))
+    .map(|f| f.model)
+    .ok_or_else(|| NominalError::NoFit(train.name.clone()))
 }
