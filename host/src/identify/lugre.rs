@@ -366,9 +366,9 @@ pub fn comparison_table(runs: &[Seed2Run], evaluations: usize) -> String {
     out
 }
 
-/// Cost (log10) against evaluations for each optimiser, one panel per stage, as an SVG.
-pub fn plot_comparison(path: &std::path::Path, runs: &[Seed2Run]) -> anyhow::Result<()> {
-    use crate::plot::{write_svg, Curve, Panel, PALETTE};
+/// Cost (log10) against evaluations for each optimiser, one panel per stage.
+pub fn comparison_panels(runs: &[Seed2Run]) -> Vec<crate::plot::Panel> {
+    use crate::plot::{Curve, Panel, PALETTE};
     let panel = |title: &str, stage: fn(&Seed2Run) -> &Optimum| Panel {
         title: title.into(),
         x_label: "cost evaluations".into(),
@@ -387,18 +387,23 @@ pub fn plot_comparison(path: &std::path::Path, runs: &[Seed2Run]) -> anyhow::Res
             })
             .collect(),
     };
-    write_svg(
+    vec![
+        panel(
+            "static: Stribeck curve from constant-velocity torques",
+            |r| &r.static_stage,
+        ),
+        panel("dynamic: σ0, σ1 from the pre-sliding response", |r| {
+            &r.dynamic_stage
+        }),
+    ]
+}
+
+/// [`comparison_panels`] as an SVG.
+pub fn plot_comparison(path: &std::path::Path, runs: &[Seed2Run]) -> anyhow::Result<()> {
+    crate::plot::write_svg(
         path,
         "LuGre identification (seed 2): CFA vs GSO vs PSO",
-        &[
-            panel(
-                "static: Stribeck curve from constant-velocity torques",
-                |r| &r.static_stage,
-            ),
-            panel("dynamic: σ0, σ1 from the pre-sliding response", |r| {
-                &r.dynamic_stage
-            }),
-        ],
+        &comparison_panels(runs),
     )
 }
 

@@ -357,7 +357,18 @@ pub fn reproduce(
     opts: StudyOptions,
     note: impl FnMut(&str) + 'static,
 ) -> anyhow::Result<StudySummary> {
+    reproduce_with(seed, opts, note, |study| seed.run(study)).map(|(summary, ())| summary)
+}
+
+/// Run a study of `seed` with `body` as its content (e.g. a seed module's function that returns
+/// the study's key numbers) and return the summary with what `body` returned.
+pub fn reproduce_with<T>(
+    seed: Seed,
+    opts: StudyOptions,
+    note: impl FnMut(&str) + 'static,
+    body: impl FnOnce(&mut Study) -> anyhow::Result<T>,
+) -> anyhow::Result<(StudySummary, T)> {
     let mut study = Study::new(seed, opts, Box::new(note))?;
-    seed.run(&mut study)?;
-    study.finish()
+    let value = body(&mut study)?;
+    Ok((study.finish()?, value))
 }
