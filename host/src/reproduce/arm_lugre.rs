@@ -45,12 +45,12 @@ const EVALUATIONS_FULL: usize = 4000;
 const EVALUATIONS_SHORT: usize = 1000;
 /// Laps of the circle.
 const LAPS_FULL: f64 = 2.0;
-const LAPS_SHORT: f64 = 1.0;
+const LAPS_SHORT: f64 = 0.5;
 /// Periods of each law measured under QEMU when the study itself runs in-process.
 const COST_STEPS: usize = 1000;
 /// Sim-to-real: record length, in s, and the block over which velocity and torque are averaged.
 const JOINT_RUN_FULL_S: f64 = 20.0;
-const JOINT_RUN_SHORT_S: f64 = 8.0;
+const JOINT_RUN_SHORT_S: f64 = 6.0;
 const BLOCK: usize = 5;
 
 /// The four laws of the seed's comparison.
@@ -798,10 +798,23 @@ fn step_costs(
             ],
             &rows,
         );
-        study.paragraph(
-            "The seed claims MTJ + MB needs the least computation of the four; the seed gives \
-             no figures. (kHz: 168 MHz over the most instructions of one step, an upper bound.)",
-        );
+        let cheapest = costs
+            .iter()
+            .min_by(|a, b| a.1.mean.total_cmp(&b.1.mean))
+            .map_or("none", |(law, _)| law.label());
+        let verdict = if cheapest == TaskLaw::MtjModelBased.label() {
+            "MTJ + MB is the cheapest here too".to_string()
+        } else {
+            format!(
+                "**not reproduced**: here {cheapest} is the cheapest; MTJ's delayed-torque \
+                 weights cost two exponentials a step"
+            )
+        };
+        study.paragraph(&format!(
+            "The seed claims MTJ + MB needs the least computation of the four, without \
+             figures: {verdict}. (kHz: 168 MHz over the most instructions of one step, an \
+             upper bound.)"
+        ));
     }
     Ok(measured)
 }
