@@ -414,6 +414,33 @@ struct OptimiserToml {
     friction: LuGreParams,
 }
 
+/// One LuGre parameter: name, unit and accessor.
+type LuGreParameter = (&'static str, &'static str, fn(&LuGre) -> f64);
+
+/// The six LuGre parameters in the seed's table order (Table 6: static, Table 7: dynamic).
+const LUGRE_PARAMETERS: [LuGreParameter; 6] = [
+    ("Fc", "N·m", |l| l.fc),
+    ("Fs", "N·m", |l| l.fs),
+    ("ωs", "rad/s", |l| l.ws),
+    ("σ2", "N·m·s/rad", |l| l.sigma2),
+    ("σ0", "N·m/rad", |l| l.sigma0),
+    ("σ1", "N·m·s/rad", |l| l.sigma1),
+];
+
+/// The largest relative deviation `|got − reference| / |reference|` over the six parameters,
+/// with the parameter's name.
+fn largest_deviation(got: &LuGre, reference: &LuGre) -> (f64, &'static str) {
+    LUGRE_PARAMETERS
+        .iter()
+        .map(|(name, _, get)| {
+            (
+                (get(got) - get(reference)).abs() / get(reference).abs(),
+                *name,
+            )
+        })
+        .fold((0.0, "none"), |a, b| if b.0 > a.0 { b } else { a })
+}
+
 fn identification(study: &mut Study) -> anyhow::Result<Vec<Seed2Run>> {
     let evaluations = if study.is_short() {
         EVALUATIONS_SHORT
@@ -456,15 +483,20 @@ fn identification(study: &mut Study) -> anyhow::Result<Vec<Seed2Run>> {
     ) else {
         anyhow::bail!("the identification did not return all three optimisers");
     };
-    let row = |name: &str, unit: &str, get: fn(&LuGre) -> f64| {
-        vec![
-            format!("{name} ({unit})"),
-            format!("{}", get(&seed_cfa)),
-            format!("{}", get(&seed_gso)),
-            format!("{:.4}", get(&cfa.params)),
-            format!("{:.4}", get(&gso.params)),
-            format!("{:.4}", get(&pso.params)),
-        ]
+    let rows = |params: &[LuGreParameter]| -> Vec<Vec<String>> {
+        params
+            .iter()
+            .map(|(name, unit, get)| {
+                vec![
+                    format!("{name} ({unit})"),
+                    format!("{}", get(&seed_cfa)),
+                    format!("{}", get(&seed_gso)),
+                    format!("{:.4}", get(&cfa.params)),
+                    format!("{:.4}", get(&gso.params)),
+                    format!("{:.4}", get(&pso.params)),
+                ]
+            })
+            .collect()
     };
     let header = [
         "parameter",
@@ -475,23 +507,41 @@ fn identification(study: &mut Study) -> anyhow::Result<Vec<Seed2Run>> {
         "plantlab PSO",
     ];
     study.paragraph("**Table 6 — static parameters** (the true values are the seed's CFA column).");
-    study.table(
-        &header,
-        &[
-            row("Fc", "N·m", |l| l.fc),
-            row("Fs", "N·m", |l| l.fs),
-            row("ωs", "rad/s", |l| l.ws),
-            row("σ2", "N·m·s/rad", |l| l.sigma2),
-        ],
-    );
+    study.table(&header, &rows(&LUGRE_PARAMETERS[..4]));
     study.paragraph("**Table 7 — dynamic parameters.**");
-    study.table(
-        &header,
-        &[
-            row("σ0", "N·m/rad", |l| l.sigma0),
-            row("σ1", "N·m·s/rad", |l| l.sigma1),
-        ],
-    );
+    study.table(&header, &rows(&LUGRE_PARAMETERS[4..]));
+    let (seed_gap, seed_gap_at) = largest_deviation(&seed_gso, &seed_cfa);
+    let (gap, gap_at) = largest_deviation(&gso.params, &cfa.params);
+    let recovered: Vec<String> = [cfa, gso, pso]
+        .iter()
+        .map(|r| {
+            let (d, at) = largest_deviation(&r.params, &seed_cfa);
+            format!("{} to {:.1} % (worst: {at})", r.optimiser.name(), 100.0 * d)
+        })
+        .collect();
+    let agreement = if gap <= seed_gap {
+        format!(
+            "reproduced: here GSO's parameters are within {:.1} % of CFA's (worst: {gap_at})",
+            100.0 * gap
+        )
+    } else {
+        format!(
+            "**not reproduced**: here GSO with those settings stalls and its parameters are \
+             {:.0} % off CFA's at worst ({gap_at})",
+            100.0 * gap
+        )
+    };
+    let cheaper = |a: f64, b: f64| if a <= b { "lower" } else { "**higher**" };
+    study.paragraph(&format!(
+        "Largest relative error against the true friction: {}. The seed's two columns agree \
+         to within {:.0} % (worst: {seed_gap_at}), i.e. CFA and GSO identify the same \
+         friction — {agreement}. CFA's final cost is {} than GSO's in the static stage and \
+         {} in the dynamic stage.",
+        recovered.join("; "),
+        100.0 * seed_gap,
+        cheaper(cfa.static_stage.cost, gso.static_stage.cost),
+        cheaper(cfa.dynamic_stage.cost, gso.dynamic_stage.cost),
+    ));
     let mut cost_rows = Vec::new();
     for n in lugre::checkpoints(evaluations) {
         let mut r = vec![n.to_string()];
@@ -665,11 +715,35 @@ fn tracking(
         ],
         &rows,
     );
-    study.paragraph(
+    let mut ranked: Vec<&TrackingRun> = runs.iter().collect();
+    ranked.sort_by(|a, b| a.errors.rms_distance_m.total_cmp(&b.errors.rms_distance_m));
+    let mtj = runs
+        .iter()
+        .find(|r| r.law == TaskLaw::MtjModelBased)
+        .ok_or_else(|| anyhow::anyhow!("no MTJ + MB run"))?;
+    let ranking = match ranked.as_slice() {
+        [first, second, ..] if first.law == TaskLaw::MtjModelBased => format!(
+            "reproduced: MTJ + MB has the smallest RMS ‖e‖, {:.4} mm, {:.0} % below the next, \
+             {} ({:.4} mm)",
+            first.errors.rms_distance_m * 1e3,
+            100.0 * (1.0 - first.errors.rms_distance_m / second.errors.rms_distance_m),
+            second.law.label(),
+            second.errors.rms_distance_m * 1e3
+        ),
+        [first, ..] => format!(
+            "**not reproduced**: {} has the smallest RMS ‖e‖, {:.4} mm, against MTJ + MB's \
+             {:.4} mm",
+            first.law.label(),
+            first.errors.rms_distance_m * 1e3,
+            mtj.errors.rms_distance_m * 1e3
+        ),
+        [] => "no runs".into(),
+    };
+    study.paragraph(&format!(
         "The seed shows its task-space errors only as plots (Fig. 7 A–D, not legible in the \
          text available); its result is the ranking — MTJ + MB tracks with the smallest \
-         error — which the last column gives. Runs: `circle_<law>.csv`.",
-    );
+         error — which the last column gives: {ranking}. Runs: `circle_<law>.csv`."
+    ));
     let paths: Vec<Vec<([f64; 2], [f64; 2])>> =
         runs.iter().map(|r| tip_paths(&r.samples, links)).collect();
     let mut path_curves = vec![Curve {
@@ -863,9 +937,13 @@ fn sim_to_real(study: &mut Study, session: &mut Session, firmware: &str) -> anyh
     params.effects.sensor_noise = Some(SensorNoise {
         rms: Some(REAL_NOISE_RAD),
     });
+    let extra = real_stiction();
+    let [extra_fc, extra_fs, extra_ws] =
+        [extra.coulomb, extra.static_level, extra.stribeck_velocity].map(|v| v.unwrap_or(0.0));
     let effects = format!(
-        "stribeck_friction(coulomb=0.03, static_level=0.06, stribeck_velocity=0.02) on both \
-         joints over the seed's LuGre friction, sensor_noise(rms={REAL_NOISE_RAD:e} rad)"
+        "stribeck_friction(coulomb={extra_fc}, static_level={extra_fs}, \
+         stribeck_velocity={extra_ws}) on both joints over the seed's LuGre friction, \
+         sensor_noise(rms={REAL_NOISE_RAD:e} rad)"
     );
     let spec = PlantSpec::Arm(params.clone());
     let mut plant = spec.build()?;
@@ -948,6 +1026,36 @@ fn sim_to_real(study: &mut Study, session: &mut Session, firmware: &str) -> anyh
          extra stiction) is what the diagnosis should find."
     ));
     let d = study.sim_to_real(&effects, record, None, &NominalSpec::TransferFunction(tf))?;
+    let (lugre_fc, lugre_fs) = params.friction.map_or((0.0, 0.0), |f| {
+        (f.stribeck.coulomb, f.stribeck.static_level)
+    });
+    let reduction_of = |effect: &str| {
+        d.candidates
+            .iter()
+            .find(|c| c.effect == effect)
+            .map_or(0.0, |c| c.reduction)
+    };
+    let judgement = match d.verdict.effect.as_str() {
+        "stribeck_friction" => "it names the rig's friction, Stribeck curve and all".to_string(),
+        "coulomb_friction" => format!(
+            "it names the Coulomb part of the rig's friction, the larger part of the gap \
+             (the Stribeck model, which also fits the breakaway bump, closes {:.1} % against \
+             {:.1} %)",
+            100.0 * reduction_of("stribeck_friction"),
+            100.0 * reduction_of("coulomb_friction")
+        ),
+        other => format!("**not found**: it names `{other}`, not a friction"),
+    };
+    study.paragraph(&format!(
+        "What the design model leaves out: all of the joint friction beyond σ2 — the seed's \
+         LuGre (Fc {lugre_fc}, Fs {lugre_fs} N·m) plus the rig's extra stiction (Fc \
+         {extra_fc}, Fs {extra_fs} N·m), a Coulomb level of {:.3} N·m and a breakaway of \
+         {:.3} N·m in all — and the encoder noise, which adds no structure to find. The \
+         verdict is `{}`: {judgement}.",
+        lugre_fc + extra_fc,
+        lugre_fs + extra_fs,
+        d.verdict.effect
+    ));
     Ok(d.verdict.effect)
 }
 
