@@ -573,6 +573,7 @@ fn identification(study: &mut Study) -> anyhow::Result<Vec<Seed2Run>> {
         ],
         &cost_rows,
     );
+    gso_budget_check(study, evaluations, &cfa.params)?;
     study.plot(
         "lugre_comparison.svg",
         "LuGre identification (seed 2): best cost against evaluations",
@@ -596,6 +597,82 @@ fn identification(study: &mut Study) -> anyhow::Result<Vec<Seed2Run>> {
          `LuGreParams`, the form the model-based compensators below are configured with).",
     );
     Ok(runs)
+}
+
+/// The GSO static stage again with these multiples of the study's budget (the seed's Table 5
+/// reads 1 000 000 iterations, as legible).
+const GSO_BUDGET_FACTORS_FULL: [usize; 2] = [10, 100];
+const GSO_BUDGET_FACTORS_SHORT: [usize; 1] = [10];
+
+/// Is GSO's shortfall its budget? Its static stage on the same samples with larger budgets,
+/// against CFA's parameters `cfa` at the study's budget of `evaluations`.
+fn gso_budget_check(study: &mut Study, evaluations: usize, cfa: &LuGre) -> anyhow::Result<()> {
+    let factors: &[usize] = if study.is_short() {
+        &GSO_BUDGET_FACTORS_SHORT
+    } else {
+        &GSO_BUDGET_FACTORS_FULL
+    };
+    let seed = study.opts.seed;
+    // The static samples `identify_seed2` draws with the same seed.
+    let samples = lugre::static_samples(&LuGre::SEED2_CFA, lugre::STATIC_NOISE_NM, seed);
+    let cost = |x: &[f64]| lugre::static_cost(x, &samples);
+    let mut rows = Vec::new();
+    let mut closed_at = None;
+    for &factor in factors {
+        let budget = evaluations * factor;
+        study.note(&format!("GSO static stage with {budget} evaluations"));
+        let o = Optimiser::Gso.minimise(&lugre::static_bounds(), &cost, budget, seed)?;
+        let [fc, fs, ws, sigma2] = [0, 1, 2, 3].map(|i| o.x.get(i).copied().unwrap_or(f64::NAN));
+        let params = LuGre {
+            fc,
+            fs,
+            ws,
+            sigma2,
+            ..*cfa
+        };
+        let (gap, gap_at) = largest_deviation(&params, cfa);
+        if gap <= 0.2 && closed_at.is_none() {
+            closed_at = Some(budget);
+        }
+        rows.push(vec![
+            budget.to_string(),
+            format!("{:.3e}", o.cost),
+            format!("{fc:.4}"),
+            format!("{fs:.4}"),
+            format!("{ws:.4}"),
+            format!("{sigma2:.4}"),
+            format!("{:.1} % ({gap_at})", 100.0 * gap),
+        ]);
+    }
+    study.paragraph(
+        "GSO's budget: its static stage again on the same samples with larger budgets (the \
+         seed's Table 5 reads 1 000 000 iterations, as legible).",
+    );
+    study.table(
+        &[
+            "GSO evaluations",
+            "static cost N²·m²",
+            "Fc",
+            "Fs",
+            "ωs",
+            "σ2",
+            "largest deviation from CFA",
+        ],
+        &rows,
+    );
+    study.paragraph(&match closed_at {
+        Some(budget) => format!(
+            "With {budget} evaluations GSO's static parameters come within 20 % of CFA's (the \
+             seed's own spread): GSO's shortfall above is its budget."
+        ),
+        None => format!(
+            "**Not reproduced** even with {}× the budget: GSO's static parameters stay more \
+             than 20 % off CFA's: with the seed's legible settings GSO does not reach CFA's \
+             friction at any budget tried.",
+            factors.last().copied().unwrap_or(1)
+        ),
+    });
+    Ok(())
 }
 
 /// Colours of the reference and the four laws.
