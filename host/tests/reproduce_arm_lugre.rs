@@ -69,6 +69,10 @@ fn shortened_study_gives_the_seed_ranking_and_writes_the_report() {
 
     let report = std::fs::read_to_string(&summary.report).unwrap();
     assert!(report.contains("Table 6") && report.contains("Sim-to-real"));
+    // The report's verdicts follow the measured figures.
+    assert!(report.contains("reproduced: MTJ + MB has the smallest RMS"));
+    assert!(report.contains("| GSO evaluations |"));
+    assert!(report.contains(&format!("The verdict is `{}`", outcome.verdict)));
     for file in [
         "report.md",
         "lugre_identified.toml",
