@@ -11,6 +11,8 @@
 //!
 //! in the ideal form `u = Kp·(e + (1/Ti)·∫e dt + Td·ė)`; [`ZieglerNichols::parallel`] gives the
 //! parallel gains `kp, ki = Kp/Ti, kd = Kp·Td` that [`PidParams`] takes.
+//!
+//! Pole placement on a second-order model `b0/(s² + a1·s + a0)`: [`pole_placement_pid`].
 
 use plantlab_shared::params::{LoopIo, PidParams};
 
@@ -98,9 +100,38 @@ impl ZieglerNichols {
     }
 }
 
+/// Parallel PID gains `(kp, ki per s, kd s)` that place the three closed-loop poles of
+/// `u = kp·e + ki·∫e dt − kd·ẏ` on the model `b0/(s² + a1·s + a0)` at `s = −pole_rad_s`:
+/// `s³ + (a1 + b0·kd)·s² + (a0 + b0·kp)·s + b0·ki = (s + p)³`. A gain that would have to be
+/// negative (a model already faster than `p`) is 0.
+pub fn pole_placement_pid(b0: f64, a1: f64, a0: f64, pole_rad_s: f64) -> (f64, f64, f64) {
+    let p = pole_rad_s;
+    (
+        ((3.0 * p * p - a0) / b0).max(0.0),
+        p * p * p / b0,
+        ((3.0 * p - a1) / b0).max(0.0),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The characteristic polynomial of the loop has the wanted triple root.
+        #[test]
+        fn pole_placement_gives_a_triple_pole(b0 in 0.01f64..1e4, a1 in 0.1f64..50.0,
+                                              a0 in 1.0f64..1e4, scale in 1.5f64..10.0) {
+            let p = scale * a0.sqrt().max(a1);
+            let (kp, ki, kd) = pole_placement_pid(b0, a1, a0, p);
+            let c = [a1 + b0 * kd, a0 + b0 * kp, b0 * ki];
+            let want = [3.0 * p, 3.0 * p * p, p * p * p];
+            for (got, want) in c.iter().zip(want) {
+                prop_assert!((got - want).abs() <= 1e-9 * want, "{} vs {}", got, want);
+            }
+        }
+    }
 
     #[test]
     fn rules_give_the_classic_table() {

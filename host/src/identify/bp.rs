@@ -303,7 +303,8 @@ impl BpNetwork {
         [s[0].normalise(x), s[1].normalise(u), s[2].normalise(y_prev)]
     }
 
-    fn eval(&self, x: f64, u: f64, y_prev: f64) -> f64 {
+    /// Output (the output's unit) for PI output `x`, drive `u` and last output `y_prev`.
+    pub fn output(&self, x: f64, u: f64, y_prev: f64) -> f64 {
         let v = forward(&self.weights, self.hidden, &self.inputs(x, u, y_prev), None);
         self.output_scale.denormalise(v)
     }
@@ -311,7 +312,7 @@ impl BpNetwork {
     /// One-step-ahead output: each step sees the measured last output.
     pub fn predict(&self, x: &[f64], u: &[f64], y_measured: &[f64]) -> Vec<f64> {
         (0..y_measured.len())
-            .map(|t| self.eval(x[t], u[t], y_measured[t.saturating_sub(1)]))
+            .map(|t| self.output(x[t], u[t], y_measured[t.saturating_sub(1)]))
             .collect()
     }
 
@@ -321,7 +322,7 @@ impl BpNetwork {
         x.iter()
             .zip(u)
             .map(|(&xt, &ut)| {
-                last = self.eval(xt, ut, last);
+                last = self.output(xt, ut, last);
                 last
             })
             .collect()

@@ -8,6 +8,7 @@ use super::{arx, frf, ship};
 use crate::plot::{write_svg, Curve, Panel, PALETTE};
 use crate::table::{Table, TableError};
 use anyhow::Context;
+use rustfft::num_complex::Complex64;
 use std::path::{Path, PathBuf};
 
 /// True when `e` is the user's to fix by changing the data or the command (exit code 2).
@@ -107,7 +108,11 @@ pub fn run_frf(args: &FrfArgs) -> anyhow::Result<String> {
     let fit = frf::fit_second_order(&points).with_context(|| table.path.display().to_string())?;
     write_text(&args.output.out, &toml::to_string(&fit.model)?)?;
     if let Some(svg) = &args.output.plot {
-        bode_plot(svg, &points, &fit.model)?;
+        write_svg(
+            svg,
+            "frequency response, measured vs model",
+            &bode_panels(&points, &[("model", &fit.model)]),
+        )?;
     }
     Ok(format!(
         "G(s) = {:.6} / (s^2 + {:.6} s + {:.6})  (wn {:.4} rad/s, zeta {:.5})\n\
@@ -127,39 +132,61 @@ pub fn run_frf(args: &FrfArgs) -> anyhow::Result<String> {
     ))
 }
 
-fn bode_plot(
-    path: &Path,
+/// Bode panels (magnitude in dB, phase in degrees, over log10 f) of the measured `points` and of
+/// each named model at the same frequencies.
+pub fn bode_panels(
     points: &[frf::BodePoint],
-    model: &super::transfer_function::TransferFunction,
-) -> anyhow::Result<()> {
+    models: &[(&str, &super::transfer_function::TransferFunction)],
+) -> Vec<Panel> {
     let x = |p: &frf::BodePoint| p.f_hz.log10();
-    let model_g = |p: &frf::BodePoint| model.response(2.0 * std::f64::consts::PI * p.f_hz);
-    let curve = |label: &str, k: usize, f: &dyn Fn(&frf::BodePoint) -> f64| Curve {
-        label: label.into(),
-        color: PALETTE[k],
-        points: points.iter().map(|p| (x(p), f(p))).collect(),
+    let curves = |f: &dyn Fn(Complex64) -> f64| -> Vec<Curve> {
+        let measured = Curve {
+            label: "measured".into(),
+            color: PALETTE[0],
+            points: points.iter().map(|p| (x(p), f(p.g))).collect(),
+        };
+        let fitted = models.iter().enumerate().map(|(k, (label, model))| Curve {
+            label: (*label).into(),
+            color: PALETTE[(k + 1) % PALETTE.len()],
+            points: points
+                .iter()
+                .map(|p| (x(p), f(model.response(2.0 * std::f64::consts::PI * p.f_hz))))
+                .collect(),
+        });
+        std::iter::once(measured).chain(fitted).collect()
     };
-    let panels = [
+    vec![
         Panel {
             title: "magnitude".into(),
             x_label: "log10 f (Hz)".into(),
             y_label: "|G| (dB)".into(),
-            curves: vec![
-                curve("measured", 0, &|p| 20.0 * p.g.norm().log10()),
-                curve("model", 1, &|p| 20.0 * model_g(p).norm().log10()),
-            ],
+            curves: curves(&|g| 20.0 * g.norm().log10()),
         },
         Panel {
             title: "phase".into(),
             x_label: "log10 f (Hz)".into(),
             y_label: "phase (deg)".into(),
-            curves: vec![
-                curve("measured", 0, &|p| p.g.arg().to_degrees()),
-                curve("model", 1, &|p| model_g(p).arg().to_degrees()),
-            ],
+            curves: curves(&|g| g.arg().to_degrees())
+                .into_iter()
+                .map(unwrap_phase)
+                .collect(),
         },
-    ];
-    write_svg(path, "frequency response, measured vs model", &panels)
+    ]
+}
+
+/// A phase curve (degrees) without its ±360° jumps.
+fn unwrap_phase(mut curve: Curve) -> Curve {
+    let mut shift = 0.0;
+    let mut last: Option<f64> = None;
+    for (_, phase) in curve.points.iter_mut() {
+        let raw = *phase;
+        if let Some(previous) = last {
+            shift -= 360.0 * ((raw - previous) / 360.0).round();
+        }
+        last = Some(raw);
+        *phase = raw + shift;
+    }
+    curve
 }
 
 /// `plantlab identify arx`: the stabilised inner loop by closed-loop least-squares ARX (seed 3).

@@ -27,15 +27,30 @@ pub fn play_outputs(thresholds: &[f64], u: &[f64], start: f64) -> Vec<Vec<f64>> 
     let mut p = vec![start; thresholds.len()];
     u.iter()
         .map(|&uk| {
-            for (pi, &r) in p.iter_mut().zip(thresholds) {
-                *pi = (uk - r).max((uk + r).min(*pi));
-            }
+            advance_plays(thresholds, &mut p, uk);
             p.clone()
         })
         .collect()
 }
 
+/// Move the play operators' outputs `plays` (thresholds `thresholds`) on to input `u`.
+pub fn advance_plays(thresholds: &[f64], plays: &mut [f64], u: f64) {
+    for (p, &r) in plays.iter_mut().zip(thresholds) {
+        *p = (u - r).max((u + r).min(*p));
+    }
+}
+
 impl PrandtlIshlinskii {
+    /// Output for play operators' outputs `plays` (as [`advance_plays`] leaves them).
+    pub fn output_of_plays(&self, plays: &[f64]) -> f64 {
+        plays
+            .iter()
+            .zip(&self.weights)
+            .map(|(a, b)| a * b)
+            .sum::<f64>()
+            + self.offset
+    }
+
     /// Output for input `u`, every operator starting at `u[0]`.
     pub fn output(&self, u: &[f64]) -> Vec<f64> {
         let start = u.first().copied().unwrap_or(0.0);
@@ -45,7 +60,7 @@ impl PrandtlIshlinskii {
     fn output_from(&self, u: &[f64], start: f64) -> Vec<f64> {
         play_outputs(&self.thresholds, u, start)
             .iter()
-            .map(|p| p.iter().zip(&self.weights).map(|(a, b)| a * b).sum::<f64>() + self.offset)
+            .map(|p| self.output_of_plays(p))
             .collect()
     }
 
