@@ -939,10 +939,13 @@ fn step_disturbance(
             " (not reproduced: the fuzzy PID's rules move the base PID's gains by ±30 % only)"
         },
         if figures.iter().skip(1).all(|f| f.settling_s.is_some()) {
-            "Both feedback laws settle before the disturbance."
+            "Both feedback laws settle before the disturbance.".to_string()
         } else {
-            "Not reproduced: the seed's settling within 0.04 s — a PID placed at a triple pole of \
-             −60 rad/s on the lightly damped G(s) settles more slowly than the disturbance comes."
+            format!(
+                "Not reproduced: the seed's settling within 0.04 s — a PID placed at a triple pole \
+                 of −{PID_POLE_RAD_S} rad/s on the lightly damped G(s) settles more slowly than \
+                 the disturbance comes."
+            )
         }
     ));
     study.plot(
