@@ -360,8 +360,8 @@ pub fn reproduce(
     reproduce_with(seed, opts, note, |study| seed.run(study)).map(|(summary, ())| summary)
 }
 
-/// Run a study of `seed` with `body` as its content (e.g. a seed module's function that returns
-/// the study's key numbers) and return the summary with what `body` returned.
+/// Run `body` as the study of `seed` (a seed module's function that also returns the study's
+/// key numbers, for tests to assert on), then finish the report; returns both.
 pub fn reproduce_with<T>(
     seed: Seed,
     opts: StudyOptions,
@@ -369,6 +369,6 @@ pub fn reproduce_with<T>(
     body: impl FnOnce(&mut Study) -> anyhow::Result<T>,
 ) -> anyhow::Result<(StudySummary, T)> {
     let mut study = Study::new(seed, opts, Box::new(note))?;
-    let value = body(&mut study)?;
-    Ok((study.finish()?, value))
+    let numbers = body(&mut study)?;
+    Ok((study.finish()?, numbers))
 }
