@@ -11,8 +11,14 @@
 //!
 //! in the ideal form `u = Kp·(e + (1/Ti)·∫e dt + Td·ė)`; [`ZieglerNichols::parallel`] gives the
 //! parallel gains `kp, ki = Kp/Ti, kd = Kp·Td` that [`PidParams`] takes.
+//!
+//! [`ultimate_point`] finds `Ku` and `Tu` of a sampled proportional loop on a discrete model
+//! `G(z)` (the ZOH plant, drive held over each period): the lowest frequency where the phase of
+//! `G(e^{jωT})` reaches −180°, `Ku = 1/|G|` there and `Tu = 2π/ω`.
 
+use crate::diagnose::nominal::DiscreteTf;
 use plantlab_shared::params::{LoopIo, PidParams};
+use rustfft::num_complex::Complex64;
 
 /// Which controller the rules are for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -98,9 +104,148 @@ impl ZieglerNichols {
     }
 }
 
+/// The ultimate gain and period of a proportional loop.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct UltimatePoint {
+    /// Ku: the proportional gain at which the loop oscillates steadily, in drive unit per output
+    /// unit.
+    pub gain: f64,
+    /// Tu: the period of that oscillation, in s.
+    pub period_s: f64,
+}
+
+/// Frequency points of the phase scan from 0 to the Nyquist frequency.
+const PHASE_SCAN_POINTS: usize = 8192;
+
+/// `G(e^{jωT})` of a discrete model in powers of z⁻¹.
+fn frequency_response(tf: &DiscreteTf, omega_t: f64) -> Complex64 {
+    let poly = |c: &[f64]| -> Complex64 {
+        c.iter()
+            .enumerate()
+            .map(|(k, v)| Complex64::from_polar(*v, -(k as f64) * omega_t))
+            .sum()
+    };
+    poly(&tf.num) / poly(&tf.den)
+}
+
+/// Ku and Tu of the proportional loop `u_k = K·(r_k − y_k)` around `tf` sampled at `dt_s`: the
+/// lowest frequency below Nyquist where the unwrapped phase of `G(e^{jωT})` reaches −180°
+/// (scanned, then bisected to 1e-12 of Nyquist). `None` when the phase never gets there (the
+/// loop is stable for any gain) or the model has no gain there.
+pub fn ultimate_point(tf: &DiscreteTf, dt_s: f64) -> Option<UltimatePoint> {
+    if !(dt_s.is_finite() && dt_s > 0.0) {
+        return None;
+    }
+    let nyquist = std::f64::consts::PI;
+    let step = nyquist / PHASE_SCAN_POINTS as f64;
+    // Phase unwrapped from near zero frequency; the model's static phase is 0 or −π.
+    let mut prev = frequency_response(tf, step * 1e-3);
+    let mut phase = prev.arg();
+    let target = if phase < -std::f64::consts::FRAC_PI_2 {
+        phase - std::f64::consts::PI
+    } else {
+        -std::f64::consts::PI
+    };
+    let mut lo = step * 1e-3;
+    for k in 1..=PHASE_SCAN_POINTS {
+        let w = k as f64 * step;
+        let g = frequency_response(tf, w);
+        let next = phase + (g / prev).arg();
+        if next <= target {
+            // Bisect on the phase relative to the last point, which stays within ±π of it.
+            let (base_g, base_phase) = (prev, phase);
+            let (mut a, mut b) = (lo, w);
+            while b - a > 1e-12 * nyquist {
+                let m = 0.5 * (a + b);
+                let pm = base_phase + (frequency_response(tf, m) / base_g).arg();
+                if pm <= target {
+                    b = m;
+                } else {
+                    a = m;
+                }
+            }
+            let w180 = 0.5 * (a + b);
+            let magnitude = frequency_response(tf, w180).norm();
+            return (magnitude > 0.0 && magnitude.is_finite()).then(|| UltimatePoint {
+                gain: 1.0 / magnitude,
+                period_s: 2.0 * std::f64::consts::PI * dt_s / w180,
+            });
+        }
+        (prev, phase, lo) = (g, next, w);
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diagnose::nominal::zoh_discretise;
+    use proptest::prelude::*;
+
+    /// Largest pole magnitude of the loop `1 + K·G(z) = 0`.
+    fn closed_loop_radius(tf: &DiscreteTf, k: f64) -> f64 {
+        let n = tf.den.len().max(tf.num.len());
+        let coeff = |i: usize| {
+            tf.den.get(i).copied().unwrap_or(0.0) + k * tf.num.get(i).copied().unwrap_or(0.0)
+        };
+        let lead = coeff(0);
+        let mut companion = nalgebra::DMatrix::<f64>::zeros(n - 1, n - 1);
+        for j in 0..n - 1 {
+            companion[(0, j)] = -coeff(j + 1) / lead;
+        }
+        for i in 1..n - 1 {
+            companion[(i, i - 1)] = 1.0;
+        }
+        companion
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max)
+    }
+
+    /// The seed-1 mode at 10 kHz: 1 % below Ku the loop is stable, 1 % above it is not, and the
+    /// oscillation lies above the mode (the mode's −90° plus the hold's lag).
+    #[test]
+    fn ultimate_gain_of_a_sampled_lightly_damped_mode_is_the_stability_limit() {
+        let (g, wn, zeta, dt) = (9.07e-7, 2.0 * std::f64::consts::PI * 800.0, 0.05, 1e-4);
+        let tf = zoh_discretise(&[g * wn * wn], &[1.0, 2.0 * zeta * wn, wn * wn], dt).unwrap();
+        let u = ultimate_point(&tf, dt).unwrap();
+        assert!(closed_loop_radius(&tf, 0.99 * u.gain) < 1.0);
+        assert!(closed_loop_radius(&tf, 1.01 * u.gain) > 1.0);
+        assert!((closed_loop_radius(&tf, u.gain) - 1.0).abs() < 1e-6);
+        let fu = 1.0 / u.period_s;
+        assert!(fu > 800.0 && fu < 1200.0, "fu = {fu}");
+    }
+
+    #[test]
+    fn a_loop_stable_for_every_gain_has_no_ultimate_point() {
+        // A lead `(1 + 0.5 z⁻¹)/(1 − 0.2 z⁻¹)`: its phase stays within ±90°.
+        let tf = DiscreteTf {
+            num: vec![1.0, 0.5],
+            den: vec![1.0, -0.2],
+        };
+        assert_eq!(ultimate_point(&tf, 1e-3), None);
+        assert_eq!(ultimate_point(&tf, -1.0), None);
+    }
+
+    proptest! {
+        /// For any sampled second-order mode, Ku separates stable from unstable gains and the
+        /// oscillation at Ku has period Tu (the unit-circle poles sit at angle 2π·dt/Tu).
+        #[test]
+        fn ultimate_point_is_the_stability_boundary(
+            f_hz in 50.0f64..2000.0,
+            zeta in 0.01f64..0.7,
+            gain in 0.1f64..10.0,
+        ) {
+            let (wn, dt) = (2.0 * std::f64::consts::PI * f_hz, 1e-4);
+            let tf = zoh_discretise(&[gain * wn * wn], &[1.0, 2.0 * zeta * wn, wn * wn], dt)
+                .unwrap();
+            let u = ultimate_point(&tf, dt).unwrap();
+            prop_assert!(closed_loop_radius(&tf, 0.98 * u.gain) < 1.0);
+            prop_assert!(closed_loop_radius(&tf, 1.02 * u.gain) > 1.0);
+            prop_assert!(u.period_s > 2.0 * dt);
+        }
+    }
 
     #[test]
     fn rules_give_the_classic_table() {

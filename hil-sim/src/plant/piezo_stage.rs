@@ -213,6 +213,11 @@ impl PiezoStage {
         })
     }
 
+    /// The hysteretic voltage `h` of each axis (X, Y), in V: the stack displaces `g·(u − h)`.
+    pub fn hysteresis_v(&self) -> [f64; 2] {
+        [self.axes[0].h, self.axes[1].h]
+    }
+
     fn bouc_wen_rate(&self, h: f64, du_sign: f64) -> f64 {
         let bw = &self.p.bouc_wen;
         bw.alpha as f64
