@@ -316,10 +316,30 @@ pub struct Findings {
 impl Findings {
     /// The result of `trajectory` with `control`.
     pub fn tracking(&self, trajectory: Trajectory, control: Control) -> Option<&TrackingResult> {
-        self.tracking
-            .iter()
-            .find(|t| t.trajectory == trajectory && t.control == control)
+        find_run(&self.tracking, trajectory, control)
     }
+}
+
+/// The result of `trajectory` with `control` in `tracking`.
+fn find_run(
+    tracking: &[TrackingResult],
+    trajectory: Trajectory,
+    control: Control,
+) -> Option<&TrackingResult> {
+    tracking
+        .iter()
+        .find(|t| t.trajectory == trajectory && t.control == control)
+}
+
+/// The results of `trajectory` with feedforward alone and with feedforward + PI.
+fn both_runs(
+    tracking: &[TrackingResult],
+    trajectory: Trajectory,
+) -> Option<(&TrackingResult, &TrackingResult)> {
+    Some((
+        find_run(tracking, trajectory, Control::Feedforward)?,
+        find_run(tracking, trajectory, Control::FeedforwardPi)?,
+    ))
 }
 
 /// FF + PI must have at most this fraction of the RMS error of feedforward alone on the ramp,
@@ -341,17 +361,9 @@ impl Findings {
 /// feedforward alone, on each axis, and ends the step within [`STEP_SETTLED_M`]. Empty when it
 /// holds.
 pub fn paper_result_failures(tracking: &[TrackingResult]) -> Vec<String> {
-    let find = |t: Trajectory, c: Control| {
-        tracking
-            .iter()
-            .find(|r| r.trajectory == t && r.control == c)
-    };
     let mut failures = Vec::new();
     for trajectory in Trajectory::ALL {
-        let (Some(ff), Some(pi)) = (
-            find(trajectory, Control::Feedforward),
-            find(trajectory, Control::FeedforwardPi),
-        ) else {
+        let Some((ff, pi)) = both_runs(tracking, trajectory) else {
             failures.push(format!("{}: a run is missing", trajectory.name()));
             continue;
         };
@@ -384,12 +396,7 @@ pub fn paper_result_failures(tracking: &[TrackingResult]) -> Vec<String> {
 
 /// What the step's RMS says of the PI (its overshoot against what it corrects), per axis.
 fn step_rms_note(tracking: &[TrackingResult]) -> String {
-    let find = |c: Control| {
-        tracking
-            .iter()
-            .find(|r| r.trajectory == Trajectory::Step && r.control == c)
-    };
-    let (Some(ff), Some(pi)) = (find(Control::Feedforward), find(Control::FeedforwardPi)) else {
+    let Some((ff, pi)) = both_runs(tracking, Trajectory::Step) else {
         return String::new();
     };
     let worse: Vec<&str> = ["X", "Y"]
@@ -1091,14 +1098,7 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
     };
     let mut rows = Vec::new();
     for trajectory in Trajectory::ALL {
-        let (Some(ff), Some(pi)) = (
-            tracking
-                .iter()
-                .find(|r| r.trajectory == trajectory && r.control == Control::Feedforward),
-            tracking
-                .iter()
-                .find(|r| r.trajectory == trajectory && r.control == Control::FeedforwardPi),
-        ) else {
+        let Some((ff, pi)) = both_runs(&tracking, trajectory) else {
             continue;
         };
         for axis in 0..2 {
