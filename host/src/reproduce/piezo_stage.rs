@@ -1121,7 +1121,9 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
          mean |e| over the last 10 %. The paper's table gives X on the sinusoid and Y on the ramp \
          (legible cells; it also lists 2.9146e-4 and 2.300e-4, whose meaning is not legible); it \
          reports zero steady-state error with FF + PI. Its stage and rig are not ours: compare \
-         the ordering, not the digits.",
+         the ordering, not the digits. (Its legible Y cells order the other way, feedforward \
+         alone 0.00125 µm below feedforward + PI 0.0265 µm, against its text; they may come \
+         from different runs.)",
         1e-3 / CONTROL_DT_S
     ));
     study.table(
