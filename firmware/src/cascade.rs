@@ -3,9 +3,11 @@
 //!
 //! `e = r − θ`; outer `v = kp_out·e + ki_out·∫e dt` within `±v_max` (conditional-integration
 //! anti-windup, [`PidCore`]); inner `τ = kp_in·(v − θ) − kd_in·θ̇_f` within the torque limits,
-//! with `θ̇_f` the outer core's filtered rate of θ. Output: the torque, or for the multirotor rig
+//! with `θ̇_f` the outer core's filtered rate of θ. With the outer loop off, `v = r` within
+//! `±v_max` (the inner loop alone, as the seed identifies it). Output: the torque, or for the multirotor rig
 //! the two rotor PWM pulses of the thrust map `T = slope·PWM + offset` (g, µs):
-//! `PWM_0,1 = (T_hover ± τ/(2·arm·g₀) − offset)/slope`, each within its PWM limits.
+//! `PWM_0,1 = (T_hover ∓ τ/(2·arm·g₀) − offset)/slope`, each within its PWM limits: the seed's
+//! rig turns by `U = l·(T2 − T1)`, so motor 2 (channel 1) adds thrust for a positive torque.
 
 use crate::controller::{Controller, StepFlags};
 use crate::loop_io::{clamp_nan_low, to_counts, LoopScale};
@@ -35,6 +37,7 @@ pub struct Cascade {
     io: LoopScale,
     outer_limits: LoopScale,
     outer: PidGains,
+    outer_loop: bool,
     inner_kp: f32,
     inner_kd_s: f32,
     filter: RateFilterConfig,
@@ -66,11 +69,21 @@ impl Cascade {
         Ok(Self {
             io: LoopScale::new(&p.io),
             outer_limits,
-            outer: PidGains {
-                kp: p.outer_kp,
-                ki_dt: p.outer_ki_per_s * p.io.dt_s,
-                kd_s: 0.0,
+            // Off, a unit proportional gain on `e = r` passes v = r within ±v_max.
+            outer: if p.outer_loop {
+                PidGains {
+                    kp: p.outer_kp,
+                    ki_dt: p.outer_ki_per_s * p.io.dt_s,
+                    kd_s: 0.0,
+                }
+            } else {
+                PidGains {
+                    kp: 1.0,
+                    ki_dt: 0.0,
+                    kd_s: 0.0,
+                }
             },
+            outer_loop: p.outer_loop,
             inner_kp: p.inner_kp,
             inner_kd_s: p.inner_kd_s,
             filter: RateFilterConfig::new(p.io.dt_s, p.derivative_filter_s, p.io.sensor_lsb),
@@ -92,7 +105,7 @@ impl Cascade {
                 let delta = m.us_per_nm * tau;
                 u.clear();
                 let mut clamped = false;
-                for pwm in [m.hover_us + delta, m.hover_us - delta] {
+                for pwm in [m.hover_us - delta, m.hover_us + delta] {
                     let (within, moved) = clamp_nan_low(pwm, m.min_us, m.max_us);
                     clamped |= moved;
                     let _ = u.push(to_counts(within * m.counts_per_us));
@@ -108,7 +121,9 @@ impl Controller for Cascade {
         let Some((theta_counts, r_counts)) = self.io.inputs(y, r) else {
             return self.refuse(u);
         };
-        let e = self.io.to_si(r_counts.saturating_sub(theta_counts));
+        // Off, the outer core's error is the reference itself (the rate of θ is filtered alike).
+        let measured = if self.outer_loop { theta_counts } else { 0 };
+        let e = self.io.to_si(r_counts.saturating_sub(measured));
         let outer = self.outer_state.step(
             &self.outer,
             &self.filter,
@@ -176,6 +191,7 @@ mod tests {
             inner_kd_s: 0.05,
             outer_kp,
             outer_ki_per_s: outer_ki,
+            outer_loop: true,
             inner_reference_limit: 1.0,
             derivative_filter_s: 1e-3,
             output: CascadeOutput::Torque,
@@ -208,7 +224,11 @@ mod tests {
             if !((v_unclamped >= 1.0 && inc > 0.0) || (v_unclamped <= -1.0 && inc < 0.0)) {
                 integral = (integral + inc).clamp(-3.0, 3.0);
             }
-            let v = v_unclamped.clamp(-1.0, 1.0);
+            let v = if p.outer_loop {
+                v_unclamped.clamp(-1.0, 1.0)
+            } else {
+                0.1
+            };
             let want = (2.0 * (v - y) - 0.05 * rate).clamp(-2.0, 2.0);
             worst = worst.max((tau - want).abs());
             let accel = (tau + 0.1 * 9.81 * 0.2 * theta.sin()) / (0.1 * 0.2 * 0.2);
@@ -223,11 +243,18 @@ mod tests {
         let (theta, worst) = run_pendulum(&pendulum(0.3, 11.0));
         assert!((theta - 0.1).abs() < 1e-3, "cascade: θ = {theta}");
         assert!(worst <= 2e-4, "worst drive difference {worst} N·m");
-        // The inner PD alone (v = r) leaves the static error of its stiffness kp − m·g·L.
-        let (inner_only, _) = run_pendulum(&pendulum(1.0, 0.0));
+        // The inner PD alone (v = r) settles at the static gain kp/(kp − m·g·L) of its loop.
+        let mut alone = pendulum(0.3, 11.0);
+        alone.outer_loop = false;
+        let (inner_only, worst) = run_pendulum(&alone);
+        let static_gain = 2.0 / (2.0 - 0.1 * 9.81 * 0.2);
         assert!(
-            (inner_only - 0.1).abs() > 0.005,
+            (inner_only - 0.1 * static_gain).abs() < 1e-3,
             "inner only: θ = {inner_only}"
+        );
+        assert!(
+            worst <= 2e-4,
+            "inner only: worst drive difference {worst} N·m"
         );
     }
 
@@ -245,7 +272,7 @@ mod tests {
         law.reset();
         law.step(&[0], &[1_000], &mut u);
         assert!(
-            u[0] > 1410 && u[1] < 1410 && u[0] + u[1] - 2820 <= 1,
+            u[1] > 1410 && u[0] < 1410 && u[0] + u[1] - 2820 <= 1,
             "{u:?}"
         );
         law.safe_output(&mut u);
@@ -268,7 +295,7 @@ mod tests {
             law.step(&[(theta / 1e-5).round() as i32], &[20_000], &mut u);
             let thrust =
                 |pwm: i32| (map.slope_g_per_us as f64 * pwm as f64 + map.offset_g as f64).max(0.0);
-            let tau = (thrust(u[0]) - thrust(u[1])) * 1e-3 * 9.80665 * 0.25;
+            let tau = (thrust(u[1]) - thrust(u[0])) * 1e-3 * 9.80665 * 0.25;
             omega += tau / 1.27e-2 * 1e-3;
             theta += omega * 1e-3;
         }
@@ -282,8 +309,10 @@ mod tests {
             gains in prop::array::uniform4(0.0f32..1e4),
             inputs in prop::collection::vec((any::<i32>(), any::<i32>()), 1..100),
             thrust in any::<bool>(),
+            outer_loop in any::<bool>(),
         ) {
             let mut p = pendulum(gains[2], gains[3]);
+            p.outer_loop = outer_loop;
             (p.inner_kp, p.inner_kd_s) = (gains[0], gains[1]);
             if thrust {
                 p.io.dac_lsb = 1.0;

@@ -146,6 +146,7 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
         inner_kd_s: 2.62,
         outer_kp: 0.8,
         outer_ki_per_s: 3.5,
+        outer_loop: true,
         inner_reference_limit: 0.5,
         derivative_filter_s: 2e-3,
         output: CascadeOutput::DifferentialThrust(ThrustMap::SEED3),

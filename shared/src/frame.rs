@@ -51,7 +51,7 @@ model:{a0_per_s2:f32,a1_per_s:f32,b:f32,c:f32},derivative_filter_s:f32},\
 PrandtlIshlinskii{io:LoopIo,kp_v_per_m:f32,ki_v_per_m_s:f32,\
 model:{thresholds_v:vec12<f32>,weights_m_per_v:vec12<f32>}},\
 Cascade{io:LoopIo,inner_kp:f32,inner_kd_s:f32,outer_kp:f32,outer_ki_per_s:f32,\
-inner_reference_limit:f32,derivative_filter_s:f32,output:enum{Torque,DifferentialThrust{\
+outer_loop:bool,inner_reference_limit:f32,derivative_filter_s:f32,output:enum{Torque,DifferentialThrust{\
 arm_m:f32,hover_thrust_g:f32,slope_g_per_us:f32,offset_g:f32,pwm_min_us:f32,pwm_max_us:f32}}},\
 TaskSpace{dt_s:f32,joint_lsb_rad:f32,task_lsb_m:f32,torque_lsb_nm:f32,torque_limit_nm:f32,\
 kp_n_per_m:[f32;2],kd_n_s_per_m:[f32;2],derivative_filter_s:f32,arm:{length_m:[f32;2],\

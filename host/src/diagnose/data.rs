@@ -94,6 +94,24 @@ impl Record {
         }
     }
 
+    /// Block means over `m` samples each (an anti-alias decimation to the period `m·dt_s`); a
+    /// last partial block is dropped.
+    pub fn block_means(&self, m: usize) -> Record {
+        let m = m.max(1);
+        let mean = |x: &[f64]| -> Vec<f64> {
+            x.chunks_exact(m)
+                .map(|c| c.iter().sum::<f64>() / m as f64)
+                .collect()
+        };
+        Record {
+            name: self.name.clone(),
+            dt_s: self.dt_s * m as f64,
+            u: mean(&self.u),
+            y: mean(&self.y),
+            t0_s: self.t0_s,
+        }
+    }
+
     /// Read a CSV with columns `t` (s), `u` and `y` (or `u0`, `y0`: the first channel); with
     /// `channel = Some(i)`, the columns `u{i}` and `y{i}` of a multi-channel record.
     pub fn read(path: &Path, channel: Option<usize>) -> Result<Record, DataError> {

@@ -356,15 +356,18 @@ impl ThrustMap {
 pub enum CascadeOutput {
     /// Channel 0: the torque, in DAC counts of `io.dac_lsb` N·m.
     Torque,
-    /// Channels 0 and 1: the PWM pulses of the two rotors, in DAC counts of `io.dac_lsb` µs;
-    /// rotor 0 adds thrust for positive torque, rotor 1 removes it.
+    /// Channels 0 and 1: the PWM pulses of motors 1 and 2, in DAC counts of `io.dac_lsb` µs;
+    /// the rig turns by `l·(T2 − T1)`, so motor 2 adds thrust for positive torque and motor 1
+    /// removes it.
     DifferentialThrust(ThrustMap),
 }
 
 /// Inner–outer cascade (seed 3): an inner PD stabilises the plant,
 /// `τ = kp_in·(v − θ) − kd_in·θ̇_f`, and an outer PI designed on the identified inner loop sets
-/// its reference, `v = kp_out·e + ki_out·∫e dt` with `e = r − θ`, `|v| ≤ v_max`. Channel 0 of
-/// a Sensor frame carries θ and its reference.
+/// its reference, `v = kp_out·e + ki_out·∫e dt` with `e = r − θ`, `|v| ≤ v_max`. With the outer
+/// loop off the inner loop runs alone on `v = r` (within `±v_max`): the seed's configuration for
+/// identifying the inner loop in the loop and its "inner controller alone". Channel 0 of a
+/// Sensor frame carries θ and its reference.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CascadeParams {
@@ -378,6 +381,9 @@ pub struct CascadeParams {
     pub outer_kp: f32,
     /// Outer integral gain, 1/s.
     pub outer_ki_per_s: f32,
+    /// The outer PI sets the inner reference; `false`: the inner loop alone on `v = r` (the
+    /// outer gains are then not used).
+    pub outer_loop: bool,
     /// Bound of the inner loop's reference v, in rad.
     pub inner_reference_limit: f32,
     /// Time constant of the filter on θ̇, in s (0: no filter).
