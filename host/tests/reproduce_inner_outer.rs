@@ -84,6 +84,11 @@ fn shortened_study_gives_the_seed_result_and_writes_the_report() {
 
     let report = std::fs::read_to_string(&summary.report).unwrap();
     assert!(report.contains("inner–outer (HIL)") && report.contains("Sim-to-real"));
+    // The report says plainly whether the diagnosis found the rig's drive delay.
+    assert_eq!(
+        report.contains("Not reproduced: the diagnosis"),
+        numbers.verdict != "delay"
+    );
     for file in [
         "report.md",
         "pendulum_chirp.csv",

@@ -99,6 +99,24 @@ impl TrackingErrors {
     }
 }
 
+/// Header of the tracking tables.
+const TRACKING_HEADER: [&str; 4] = [
+    "controller",
+    "RMS error (rad)",
+    "max |error| (rad)",
+    "steady-state |error| (rad)",
+];
+
+/// One row of a tracking table: `what`, then the errors `e`.
+fn tracking_row(what: &str, e: &TrackingErrors) -> Vec<String> {
+    vec![
+        what.to_string(),
+        format!("{:.5}", e.rms_rad),
+        format!("{:.5}", e.max_rad),
+        format!("{:.5}", e.steady_rad),
+    ]
+}
+
 /// Key numbers of the whole study (written as [`NUMBERS_FILE`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InnerOuterNumbers {
@@ -874,29 +892,16 @@ fn study_rig(run: &mut Runner, rig: &Rig) -> anyhow::Result<RigStudy> {
             steady_window(kind, short),
         ),
     };
-    let row = |what: &str, e: &TrackingErrors| {
-        vec![
-            what.to_string(),
-            format!("{:.5}", e.rms_rad),
-            format!("{:.5}", e.max_rad),
-            format!("{:.5}", e.steady_rad),
-        ]
-    };
     run.study.table(
+        &TRACKING_HEADER,
         &[
-            "controller",
-            "RMS error (rad)",
-            "max |error| (rad)",
-            "steady-state |error| (rad)",
-        ],
-        &[
-            row("inner PD alone (HIL)", &numbers.inner_alone),
-            row(
+            tracking_row("inner PD alone (HIL)", &numbers.inner_alone),
+            tracking_row(
                 "inner PD alone (identified model)",
                 &TrackingErrors::new(&inner_run.r, &predicted_alone, steady_window(kind, short)),
             ),
-            row("inner–outer (HIL)", &numbers.inner_outer),
-            row(
+            tracking_row("inner–outer (HIL)", &numbers.inner_outer),
+            tracking_row(
                 "inner–outer (identified model)",
                 &numbers.predicted_inner_outer,
             ),
@@ -1097,24 +1102,11 @@ fn sim_to_real(
          loop).",
         REAL_DELAY_S * 1e3
     ));
-    let row = |what: &str, e: &TrackingErrors| {
-        vec![
-            what.to_string(),
-            format!("{:.5}", e.rms_rad),
-            format!("{:.5}", e.max_rad),
-            format!("{:.5}", e.steady_rad),
-        ]
-    };
     study.table(
+        &TRACKING_HEADER,
         &[
-            "controller",
-            "RMS error (rad)",
-            "max |error| (rad)",
-            "steady-state |error| (rad)",
-        ],
-        &[
-            row("inner PD alone", &e_alone),
-            row("inner–outer", &e_outer),
+            tracking_row("inner PD alone", &e_alone),
+            tracking_row("inner–outer", &e_outer),
         ],
     );
     let diagnosis = study.sim_to_real(
@@ -1126,6 +1118,23 @@ fn sim_to_real(
         Some(record("real_multirotor_multisine", &holdout_run)),
         &nominal,
     )?;
+    let delay_found = diagnosis.verdict.effect == "delay";
+    let delay_rank = diagnosis
+        .candidates
+        .iter()
+        .position(|c| c.effect == "delay")
+        .map_or("not ranked".into(), |i| format!("ranked {}", i + 1));
+    study.paragraph(&if delay_found {
+        format!(
+            "The diagnosis names the drive's transport delay (gap reduction {:.1} %).",
+            100.0 * diagnosis.verdict.reduction
+        )
+    } else {
+        format!(
+            "Not reproduced: the diagnosis does not name the drive's transport delay (verdict              `{}`; `delay` {delay_rank}). The delay sits inside the inner loop, so it changes              the closed loop's dynamics rather than delaying its input, and no single              input–output effect on the identified inner loop accounts for it.",
+            diagnosis.verdict.effect
+        )
+    });
     Ok((e_alone, e_outer, diagnosis))
 }
 
