@@ -1131,7 +1131,10 @@ fn sim_to_real(
         )
     } else {
         format!(
-            "Not reproduced: the diagnosis does not name the drive's transport delay (verdict              `{}`; `delay` {delay_rank}). The delay sits inside the inner loop, so it changes              the closed loop's dynamics rather than delaying its input, and no single              input–output effect on the identified inner loop accounts for it.",
+            "Not reproduced: the diagnosis does not name the drive's transport delay (verdict \
+             `{}`; `delay` {delay_rank}). The delay sits inside the inner loop, so it changes \
+             the closed loop's dynamics rather than delaying its input, and no single \
+             input–output effect on the identified inner loop accounts for it.",
             diagnosis.verdict.effect
         )
     });
