@@ -268,6 +268,37 @@ pub(crate) mod tests {
         assert!((x + 0.3).abs() < 1e-3, "integral action settles: {x}");
     }
 
+    /// Reverse acting on a plant whose output falls as the drive rises (gain −1): the same law
+    /// with every gain negated settles, and its integral does not wind up at the lower limit.
+    #[test]
+    fn reverse_acting_gains_settle_a_falling_plant() {
+        let mut p = params();
+        (p.kp, p.ki_per_s, p.kd_s) = (-2.0, -40.0, -0.05);
+        let mut law = Pid::new(&p).unwrap();
+        let mut reference = Reference::new();
+        let mut u = Channels::new();
+        let (mut x, mut worst) = (0.0f64, 0.0f64);
+        for k in 0..3000 {
+            // −20 is beyond the drive's reach (+10 at most): the law saturates, then recovers.
+            let r = if k < 1000 {
+                -8.0
+            } else if k < 2000 {
+                -20.0
+            } else {
+                -3.0
+            };
+            let (yc, rc) = ((x / 1e-6).round() as i32, (r / 1e-6f64).round() as i32);
+            law.step(&[yc], &[rc], &mut u);
+            let (y, rr) = (yc as f64 * 1e-6, rc as f64 * 1e-6);
+            let u_ref = reference.step((-2.0, -40.0, -0.05), 5e-3, 1e-3, (-5.0, 10.0), rr - y, y);
+            let u_law = counts(&u) as f64 * 1e-3;
+            worst = worst.max((u_law - u_ref).abs());
+            x += 1e-3 / 0.02 * (-u_law - x);
+        }
+        assert!(worst <= 1.0e-3, "worst drive difference {worst}");
+        assert!((x + 3.0).abs() < 1e-3, "integral action settles: {x}");
+    }
+
     #[test]
     fn gain_change_does_not_jump_the_output() {
         let p = params();
@@ -322,11 +353,12 @@ pub(crate) mod tests {
         #[test]
         fn any_config_and_input_stays_within_limits(
             kp in 0.0f32..1e6, ki in 0.0f32..1e6, kd in 0.0f32..1e3, tf in 0.0f32..1.0,
-            lo in -1e3f32..0.0, span in 1e-3f32..1e3,
+            lo in -1e3f32..0.0, span in 1e-3f32..1e3, reverse in any::<bool>(),
             inputs in prop::collection::vec((any::<i32>(), any::<i32>()), 1..100),
         ) {
             let mut p = params();
-            (p.kp, p.ki_per_s, p.kd_s, p.derivative_filter_s) = (kp, ki, kd, tf);
+            let sign = if reverse { -1.0 } else { 1.0 };
+            (p.kp, p.ki_per_s, p.kd_s, p.derivative_filter_s) = (sign * kp, sign * ki, sign * kd, tf);
             (p.io.u_min, p.io.u_max, p.io.u_safe) = (lo, lo + span, lo);
             let mut law = Pid::new(&p).unwrap();
             let mut u = Channels::new();

@@ -93,18 +93,39 @@ impl DiscreteTf {
     }
 }
 
-/// Characteristic polynomial coefficients (descending, leading 1) of a square matrix
-/// (Faddeev–LeVerrier: exact for the small orders of a nominal).
-fn char_poly(a: &DMatrix<f64>) -> Vec<f64> {
+/// Faddeev–LeVerrier (exact for the small orders of a nominal): the characteristic polynomial
+/// of a square matrix `a` (descending, leading 1) and the matrices `N_k` of the adjugate
+/// `adj(sI − a) = Σ N_k s^(n−1−k)`.
+fn faddeev_leverrier(a: &DMatrix<f64>) -> (Vec<f64>, Vec<DMatrix<f64>>) {
     let n = a.nrows();
     let mut c = vec![1.0];
+    let mut adjugate = Vec::with_capacity(n);
     let mut m = DMatrix::<f64>::zeros(n, n);
     for k in 1..=n {
         m = a * &m + DMatrix::<f64>::identity(n, n) * c[k - 1];
         let ck = -(a * &m).trace() / k as f64;
         c.push(ck);
+        adjugate.push(m.clone());
     }
-    c
+    (c, adjugate)
+}
+
+/// Characteristic polynomial coefficients (descending, leading 1) of a square matrix.
+fn char_poly(a: &DMatrix<f64>) -> Vec<f64> {
+    faddeev_leverrier(a).0
+}
+
+/// The transfer function `c·(sI − a)⁻¹·b` of a single-input single-output state-space model,
+/// as continuous `(num, den)` in descending powers of s (`den` monic, of the state's order;
+/// `num` one degree lower).
+pub fn state_space_tf(a: &DMatrix<f64>, b: &[f64], c: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let (den, adjugate) = faddeev_leverrier(a);
+    let (b, c) = (
+        DMatrix::from_column_slice(b.len(), 1, b),
+        DMatrix::from_row_slice(1, c.len(), c),
+    );
+    let num = adjugate.iter().map(|n| (&c * n * &b)[(0, 0)]).collect();
+    (num, den)
 }
 
 /// Exact zero-order-hold discretisation of the continuous `num(s)/den(s)` (descending powers of s,

@@ -441,14 +441,6 @@ pub struct ShipArgs {
     pub out: Option<PathBuf>,
 }
 
-/// The heave–pitch model as written to TOML.
-#[derive(serde::Serialize)]
-#[serde(tag = "kind", rename = "heave_pitch")]
-struct HeavePitchToml<'a> {
-    #[serde(flatten)]
-    model: &'a ship::HeavePitch,
-}
-
 /// Split a `test,t,u,heave,pitch` table into the seed's training and validation experiments,
 /// and the sample period.
 fn ship_experiments(
@@ -516,7 +508,7 @@ pub fn run_ship(args: &ShipArgs) -> anyhow::Result<String> {
     let fit = ship::identify(&training, &validation, dt, &search, &bar)
         .with_context(|| table.path.display().to_string())?;
     if let Some(path) = &args.out {
-        write_text(path, &toml::to_string(&HeavePitchToml { model: &fit.ga })?)?;
+        write_text(path, &fit.ga.to_toml()?)?;
     }
     let mut text = format!(
         "objective (normalised heave + pitch MSE)      GA          LS\n\

@@ -18,6 +18,7 @@
 use super::ga::Ga;
 use super::metrics::DataError;
 use super::search_space::{Bounds, Optimum};
+use crate::diagnose::nominal::state_space_tf;
 use indicatif::ProgressBar;
 use nalgebra::{DMatrix, DVector, Matrix4, Matrix5};
 
@@ -82,6 +83,37 @@ impl HeavePitch {
             0.0, 0.0, 0.0, 1.0, //
             a[4], a[5], a[7], a[6],
         )
+    }
+
+    /// The model as TOML (`kind = "heave_pitch"`, then `a` = a1..a8 and `b` = b1, b2).
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        /// The heave–pitch model as written to TOML.
+        #[derive(serde::Serialize)]
+        #[serde(tag = "kind", rename = "heave_pitch")]
+        struct HeavePitchToml<'a> {
+            #[serde(flatten)]
+            model: &'a HeavePitch,
+        }
+        toml::to_string(&HeavePitchToml { model: self })
+    }
+
+    /// Continuous transfer function from stroke (fraction of the maximum) to heave
+    /// (`output` 0, m) or pitch (`output` 1, rad): `(num, den)` in descending powers of s.
+    pub fn transfer_function(&self, output: usize) -> (Vec<f64>, Vec<f64>) {
+        let a = DMatrix::from_fn(4, 4, |i, j| self.state_matrix()[(i, j)]);
+        let mut c = [0.0; 4];
+        c[if output == 0 { 0 } else { 2 }] = 1.0;
+        state_space_tf(&a, &[0.0, self.b[0], 0.0, self.b[1]], &c)
+    }
+
+    /// Steady heave (m) and pitch (rad) per unit stroke; `None` when the state matrix is
+    /// singular.
+    pub fn static_gains(&self) -> Option<[f64; 2]> {
+        let x = self
+            .state_matrix()
+            .lu()
+            .solve(&nalgebra::Vector4::new(0.0, -self.b[0], 0.0, -self.b[1]))?;
+        Some([x[0], x[2]])
     }
 
     /// True when every eigenvalue of the state matrix has a negative real part.
@@ -328,6 +360,35 @@ mod tests {
         for (a, b) in ls.to_vec().iter().zip(m.to_vec()) {
             assert!((a - b).abs() < 0.02 * b.abs() + 0.02, "{ls:?}");
         }
+    }
+
+    #[test]
+    fn transfer_functions_match_the_simulation_and_the_static_gains() {
+        let m = HeavePitch::seed4();
+        let dt = 0.01;
+        let u = plan_input(9, 5.0, dt).unwrap();
+        let (z, th) = m.simulate(&u, dt);
+        let gains = m.static_gains().unwrap();
+        for (output, simulated) in [(0, &z), (1, &th)] {
+            let (num, den) = m.transfer_function(output);
+            assert_eq!((num.len(), den.len()), (4, 5));
+            let gain = num[3] / den[4];
+            assert!((gain - gains[output]).abs() < 1e-9 * gain.abs().max(1.0));
+            let tf = crate::diagnose::nominal::zoh_discretise(&num, &den, dt).unwrap();
+            // Both are strictly proper: u[k] first shows in y[k + 1].
+            let y = tf.simulate(&u);
+            let worst = y
+                .iter()
+                .zip(simulated.iter())
+                .fold(0.0f64, |w, (a, b)| w.max((a - b).abs()));
+            let scale = simulated.iter().fold(0.0f64, |w, v| w.max(v.abs()));
+            assert!(
+                worst < 1e-9 * scale.max(1e-12) + 1e-12,
+                "output {output}: {worst}"
+            );
+        }
+        let text = m.to_toml().unwrap();
+        assert!(text.starts_with("kind = \"heave_pitch\""), "{text}");
     }
 
     #[test]

@@ -357,7 +357,18 @@ pub fn reproduce(
     opts: StudyOptions,
     note: impl FnMut(&str) + 'static,
 ) -> anyhow::Result<StudySummary> {
+    reproduce_with(seed, opts, note, |study| seed.run(study)).map(|(summary, ())| summary)
+}
+
+/// Run `body` as the study of `seed` (a seed module's function that also returns the study's
+/// key numbers, for tests to assert on), then finish the report; returns both.
+pub fn reproduce_with<T>(
+    seed: Seed,
+    opts: StudyOptions,
+    note: impl FnMut(&str) + 'static,
+    body: impl FnOnce(&mut Study) -> anyhow::Result<T>,
+) -> anyhow::Result<(StudySummary, T)> {
     let mut study = Study::new(seed, opts, Box::new(note))?;
-    seed.run(&mut study)?;
-    study.finish()
+    let numbers = body(&mut study)?;
+    Ok((study.finish()?, numbers))
 }

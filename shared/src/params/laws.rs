@@ -91,7 +91,9 @@ impl LoopIo {
 
 /// PID on one loop: `u = kp·e + ki·∫e dt − kd·ẏ_f`, with `e = r − y`, the derivative taken on
 /// the measurement through a first-order filter `ẏ_f = ẏ/(1 + tf·s)`, conditional-integration
-/// anti-windup and output limits.
+/// anti-windup and output limits. The gains share one sign: all ≥ 0 (direct acting), or all ≤ 0
+/// (reverse acting, for a plant whose output falls as the drive rises, such as the seed-4 trim
+/// under a stern interceptor).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PidParams {
@@ -111,9 +113,13 @@ impl PidParams {
     /// Check every field; the first offending one is reported.
     pub fn validate(&self) -> Result<(), InvalidParam> {
         self.io.validate()?;
-        non_negative("kp", self.kp)?;
-        non_negative("ki_per_s", self.ki_per_s)?;
-        non_negative("kd_s", self.kd_s)?;
+        check(true, "kp", self.kp)?;
+        // The sign of kp (or of the first non-zero gain) sets the action; the others follow it.
+        let reverse = self.kp < 0.0 || (self.kp == 0.0 && self.ki_per_s < 0.0);
+        for (field, gain) in [("ki_per_s", self.ki_per_s), ("kd_s", self.kd_s)] {
+            let same_sign = if reverse { gain <= 0.0 } else { gain >= 0.0 };
+            check(same_sign, field, gain)?;
+        }
         non_negative("derivative_filter_s", self.derivative_filter_s)
     }
 }
@@ -801,6 +807,47 @@ mod tests {
             u_max: 10.0,
             u_safe: 0.0,
         }
+    }
+
+    #[test]
+    fn pid_gains_share_one_sign() {
+        let direct = PidParams {
+            io: io(),
+            kp: 2.0,
+            ki_per_s: 1.0,
+            kd_s: 0.1,
+            derivative_filter_s: 0.0,
+        };
+        assert_eq!(direct.validate(), Ok(()));
+        let reverse = PidParams {
+            kp: -2.0,
+            ki_per_s: -1.0,
+            kd_s: 0.0,
+            ..direct
+        };
+        assert_eq!(reverse.validate(), Ok(()));
+        let integral_only = PidParams {
+            kp: 0.0,
+            ki_per_s: -1.0,
+            kd_s: -0.5,
+            ..direct
+        };
+        assert_eq!(integral_only.validate(), Ok(()));
+        let mixed = PidParams {
+            kd_s: 0.1,
+            ..reverse
+        };
+        assert_eq!(mixed.validate().unwrap_err().field, "kd_s");
+        let mixed = PidParams {
+            ki_per_s: -1.0,
+            ..direct
+        };
+        assert_eq!(mixed.validate().unwrap_err().field, "ki_per_s");
+        let nan = PidParams {
+            kp: f32::NAN,
+            ..direct
+        };
+        assert_eq!(nan.validate().unwrap_err().field, "kp");
     }
 
     #[test]

@@ -1,0 +1,40 @@
+//! The shortened ship-interceptor study on the MCU binary under QEMU (opt-in on a bare host:
+//! `cargo test -- --ignored`; `cargo xtask test` runs it).
+
+use plantlab_hil::session::FirmwareChoice;
+use plantlab_host::reproduce::ship_interceptor;
+use plantlab_host::reproduce::{reproduce_with, Length, Seed, StudyOptions};
+
+#[test]
+#[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
+fn qemu_short_ship_study_keeps_the_seeds_results() {
+    let opts = StudyOptions {
+        firmware: FirmwareChoice::Qemu { elf: None },
+        out: std::env::temp_dir().join(format!("plantlab-qemu-ship-{}", std::process::id())),
+        length: Length::Short,
+        seed: 1,
+    };
+    let (summary, r) = reproduce_with(
+        Seed::ShipInterceptor,
+        opts,
+        |_| {},
+        ship_interceptor::run_study,
+    )
+    .unwrap();
+    for &(test, ga, ls) in &r.validation {
+        assert!(ga < ls, "validation test {test}: GA {ga} vs LS {ls}");
+    }
+    let at3 = &r.trim[0];
+    assert!(at3.smc.error_pct < at3.pid.error_pct, "3°: {at3:?}");
+    for row in &r.trim[1..] {
+        assert!(
+            row.pid.error_pct < 1.5 && row.smc.error_pct < 1.5,
+            "{row:?}"
+        );
+    }
+    let report = std::fs::read_to_string(&summary.report).unwrap();
+    assert!(
+        report.contains("firmware: qemu"),
+        "report names its firmware"
+    );
+}
