@@ -86,6 +86,7 @@ fn short_study_reproduces_the_seeds_identification_and_trim_results() {
         "validation tests: holds",
         "holds at 3°; not reproduced at 4°, 5°",
         "## Sim-to-real",
+        "Does the diagnosis find the effect built into the \"real\" hull (backlash)?",
         "Wall time of the study",
     ] {
         assert!(report.contains(text), "report lacks {text:?}");

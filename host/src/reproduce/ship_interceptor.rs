@@ -1135,5 +1135,41 @@ fn sim_to_real(
         None,
         &NominalSpec::TransferFunction(tf),
     )?;
+    let known: Vec<&str> = water
+        .params()?
+        .effects
+        .kinds()
+        .iter()
+        .map(|k| k.name())
+        .collect();
+    let verdict = &diagnosis.verdict.effect;
+    let found: Vec<String> = known
+        .iter()
+        .map(
+            |name| match diagnosis.candidates.iter().position(|c| c.effect == *name) {
+                Some(i) => format!(
+                    "`{name}` ranks {} of {} candidates (held-out gap reduction {:.1} %)",
+                    i + 1,
+                    diagnosis.candidates.len(),
+                    100.0 * diagnosis.candidates[i].reduction
+                ),
+                None => format!("`{name}` is not among the candidates"),
+            },
+        )
+        .collect();
+    study.paragraph(&format!(
+        "Does the diagnosis find the effect built into the \"real\" hull ({})? {}: the verdict \
+         is `{verdict}`; {}. The nominal's held-out NRMSE is {:.2}: the regular waves add to the \
+         pitch a disturbance that no function of the stroke describes, and it stays in every \
+         candidate's residual.",
+        known.join(", "),
+        if known.contains(&verdict.as_str()) {
+            "Yes"
+        } else {
+            "Not reproduced"
+        },
+        found.join("; "),
+        diagnosis.gap.nrmse
+    ));
     Ok(diagnosis.verdict.effect)
 }
