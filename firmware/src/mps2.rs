@@ -21,6 +21,25 @@ const TICKS_PER_MS: u32 = CORE_CLOCK_HZ / 1_000;
 /// SysTick is a 24-bit down-counter.
 const SYSTICK_MASK: u32 = 0x00FF_FFFF;
 
+/// External interrupts the table below has room for (AN386 wires 32; none is enabled here).
+const INTERRUPTS: usize = 32;
+
+/// One entry of the interrupt part of the vector table.
+#[repr(C)]
+pub union Vector {
+    /// A handler.
+    handler: unsafe extern "C" fn(),
+    /// No handler (the interrupt is never enabled).
+    reserved: usize,
+}
+
+/// The interrupt part of the vector table: 32 empty entries instead of cortex-m-rt's default
+/// 240 (960 bytes of flash), as nothing here runs from an interrupt; UART and SysTick are polled.
+#[allow(unsafe_code)]
+#[unsafe(link_section = ".vector_table.interrupts")]
+#[unsafe(no_mangle)]
+pub static __INTERRUPTS: [Vector; INTERRUPTS] = [const { Vector { reserved: 0 } }; INTERRUPTS];
+
 /// Base address of the CMSDK APB UART0.
 pub const UART0_BASE: usize = 0x4000_4000;
 
