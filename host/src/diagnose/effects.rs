@@ -218,6 +218,7 @@ impl Augmentation for Effect {
                 vec!["sign of the output", "sign of the output's rate"]
             }
             Effect::Delay => vec!["samples"; MAX_EXTRA_DELAY],
+            Effect::CubicStiffness => vec!["about the record's centre", "about y = 0"],
             _ => vec![""],
         }
     }
@@ -299,7 +300,14 @@ impl Augmentation for Effect {
                 s.na += 2;
                 s.nb += 2;
             }
-            Effect::CubicStiffness => s.feedback = Some((Feedback::Cubic, fb_lags)),
+            Effect::CubicStiffness => {
+                let origin = if variant == 0 {
+                    ctx.scales.y_center
+                } else {
+                    0.0
+                };
+                s.feedback = Some((Feedback::Cubic { origin }, fb_lags))
+            }
             Effect::Quantization => match ctx.y_lattice {
                 Some((step, offset)) => s.output = OutputMap::Quantize { step, offset },
                 None => {

@@ -204,8 +204,12 @@ impl Exogenous {
 /// Features of the output history, entering at lags 1..=`lags`.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Feedback {
-    /// Cubic stiffness: ((y − ȳ)/σ_y)³.
-    Cubic,
+    /// Cubic stiffness: ((y − y₀)/σ_y)³ about the spring's rest position y₀ (the record's
+    /// centre ȳ, or 0 for a unipolar stroke that starts from rest).
+    Cubic {
+        /// Rest position y₀, unit of y.
+        origin: f64,
+    },
     /// Coulomb friction: smooth sign of the output (a velocity) or of its rate (a position).
     Sign {
         /// Use the output's per-sample change instead of the output.
@@ -246,7 +250,7 @@ struct FeedbackState {
 impl Feedback {
     fn width(&self) -> usize {
         match self {
-            Feedback::Cubic | Feedback::Sign { .. } => 1,
+            Feedback::Cubic { .. } | Feedback::Sign { .. } => 1,
             Feedback::Stribeck { .. } => 2,
             Feedback::PlayBank { thresholds } => thresholds.len(),
             Feedback::Polynomial => 16,
@@ -279,7 +283,7 @@ impl Feedback {
             }
         };
         match self {
-            Feedback::Cubic => out.push(yc * yc * yc),
+            Feedback::Cubic { origin } => out.push(((y - origin) / s.y_scale).powi(3)),
             Feedback::Sign { rate, width } => out.push(smooth_sign(motion(*rate), *width)),
             Feedback::Stribeck { rate, width, vs } => {
                 let x = motion(*rate);

@@ -27,6 +27,9 @@ use std::collections::BTreeMap;
 /// The schema name of the suite's JSON.
 pub const SCHEMA: &str = "plantlab.diagnose_suite/1";
 
+/// The suite ship's servo rate limit, %/s (far above what a 100 % step over one period needs).
+const SHIP_SERVO_RATE_PCT_PER_S: f64 = 1e6;
+
 /// How many cases the suite runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SuiteSize {
@@ -88,6 +91,9 @@ fn machines() -> Vec<Machine> {
         p.table_trim_deg = ends(&p.table_trim_deg);
         p.table_sinkage_mm = ends(&p.table_sinkage_mm);
         p.table_interceptor_pct = vec![0.0, 100.0];
+        // A servo whose rate limit never binds: the clean machine is then the linear nominal's
+        // kind (a 500 %/s limit is itself a nonlinearity the order-4 fit misses).
+        p.servo_rate_pct_per_s = SHIP_SERVO_RATE_PCT_PER_S;
     }
     vec![
         Machine {
