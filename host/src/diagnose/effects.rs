@@ -560,19 +560,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
     }
     let structure = effect.build(ctx, &p, variant);
     let fitted = fit(&structure, train, &ctx.scales, FINAL_PASSES)?;
-    let mut params = effect.describe(ctx, &fitted);
-    if effect == Effect::Resonance {
-        // Two more poles fit any extra dynamics; a resonance only when they are a lightly
-        // damped pair the nominal's structure does not have.
-        let base = fit(&ctx.base, train, &ctx.scales, FINAL_PASSES)?;
-        let mode = added_mode(
-            &base.model.theta[..ctx.base.na],
-            &fitted.model.theta[..structure.na],
-            ctx.dt_s,
-        )?;
-        params.insert("frequency_hz".into(), mode.0);
-        params.insert("damping_ratio".into(), mode.1);
-    }
+    let params = effect.describe(ctx, &fitted);
     Some(EffectFit {
         effect,
         variant: effect.variants()[variant].to_owned(),
@@ -626,6 +614,23 @@ fn added_mode(base: &[f64], augmented: &[f64], dt_s: f64) -> Option<(f64, f64)> 
         .into_iter()
         .filter(|m| m.1 < RESONANCE_MAX_DAMPING)
         .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// Keep a `resonance` fit only when its two added poles are a lightly damped pair that
+/// `recalibrated` (the nominal's own structure refitted) does not have — two more poles fit any
+/// extra dynamics — and put the pair's frequency and damping among its parameters.
+pub fn confirm_resonance(resonance: &mut EffectFit, recalibrated: &Fitted, ctx: &Context) -> bool {
+    let augmented = &resonance.fitted.model;
+    let Some((frequency_hz, damping)) = added_mode(
+        &recalibrated.model.theta[..recalibrated.model.structure.na],
+        &augmented.theta[..augmented.structure.na],
+        ctx.dt_s,
+    ) else {
+        return false;
+    };
+    resonance.params.insert("frequency_hz".into(), frequency_hz);
+    resonance.params.insert("damping_ratio".into(), damping);
+    true
 }
 
 /// The generic flexible model: the nominal's structure plus a polynomial NARX in

@@ -193,7 +193,15 @@ pub fn diagnose(
     nominal: &NominalSpec,
 ) -> Result<(Diagnosis, Traces), DiagnoseError> {
     let parts = split(real, holdout)?;
-    let (train, hold, lead) = (&parts.train, &parts.holdout, parts.lead.as_ref());
+    let (train, hold) = (&parts.train, &parts.holdout);
+    // A time split's held-out runs start at the record's beginning: joined once, scored after.
+    let joined = parts.lead.as_ref().map(|l| (l.followed_by(hold), l.len()));
+    let simulate_hold = |m: &Model| match &joined {
+        Some((record, from)) => m.simulate(record).map(|mut y| y.split_off(*from)),
+        None => m.simulate(hold),
+    };
+    let hold_rms =
+        |m: &Model| simulate_hold(m).map_or(f64::INFINITY, |sim| rms_diff(&sim, &hold.y));
     let scales = Scales::of(train);
     let (nominal_model, nominal_text, user_nominal) = match nominal {
         NominalSpec::TransferFunction(tf) => (
@@ -218,9 +226,8 @@ pub fn diagnose(
             )
         }
     };
-    let nominal_hold = nominal_model
-        .simulate_after(lead, hold)
-        .ok_or_else(|| NominalError::Diverges(hold.name.clone()))?;
+    let nominal_hold =
+        simulate_hold(&nominal_model).ok_or_else(|| NominalError::Diverges(hold.name.clone()))?;
     let nominal_train_rms = nominal_model.rms_error(train);
     let before = rms_diff(&nominal_hold, &hold.y).max(1e-300);
     let (_, y_std) = {
@@ -236,7 +243,7 @@ pub fn diagnose(
 
     // The candidates are independent: one worker per core, effects dealt out in turn.
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let fits: Vec<effects::EffectFit> = std::thread::scope(|scope| {
+    let mut fits: Vec<effects::EffectFit> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..workers)
             .map(|w| {
                 let ctx = &ctx;
@@ -256,8 +263,14 @@ pub fn diagnose(
             .collect()
     });
     let recalibrated = fit_recalibrated(&ctx, train);
+    fits.retain_mut(|f| {
+        f.effect != effects::Effect::Resonance
+            || recalibrated
+                .as_ref()
+                .is_some_and(|r| effects::confirm_resonance(f, r, &ctx))
+    });
     let flexible = fit_flexible(&ctx, train);
-    let held_rms = |m: Option<&Model>| m.map_or(f64::INFINITY, |m| m.rms_error_after(lead, hold));
+    let held_rms = |m: Option<&Model>| m.map_or(f64::INFINITY, hold_rms);
     let recal_rms = held_rms(recalibrated.as_ref().map(|f| &f.model));
     let flex_rms = held_rms(flexible.as_ref().map(|f| &f.model));
 
@@ -265,7 +278,7 @@ pub fn diagnose(
     let mut scored: Vec<(Candidate, Model)> = fits
         .into_iter()
         .map(|f| {
-            let after = f.fitted.model.rms_error_after(lead, hold);
+            let after = hold_rms(&f.fitted.model);
             let cand = Candidate {
                 effect: f.effect.name().into(),
                 variant: f.variant.clone(),
@@ -316,9 +329,7 @@ pub fn diagnose(
         .or(scored.first())
         .map(|(_, m)| m.clone())
         .unwrap_or_else(|| nominal_model.clone());
-    let augmented = chosen
-        .simulate_after(lead, hold)
-        .unwrap_or_else(|| nominal_hold.clone());
+    let augmented = simulate_hold(&chosen).unwrap_or_else(|| nominal_hold.clone());
     let location = location_before.localise(&augmented);
     let diagnosis = Diagnosis {
         schema: SCHEMA.into(),

@@ -660,24 +660,6 @@ impl Model {
         Some(y)
     }
 
-    /// Free-run simulation over `rec`, started at the beginning of `lead` when given (the
-    /// samples just before `rec`): only the part over `rec` is returned. `None` when it diverges.
-    pub fn simulate_after(&self, lead: Option<&Record>, rec: &Record) -> Option<Vec<f64>> {
-        match lead {
-            Some(l) => self
-                .simulate(&l.followed_by(rec))
-                .map(|mut y| y.split_off(l.len())),
-            None => self.simulate(rec),
-        }
-    }
-
-    /// Free-run RMS error over `rec`, started at the beginning of `lead` when given (∞ when the
-    /// run diverges).
-    pub fn rms_error_after(&self, lead: Option<&Record>, rec: &Record) -> f64 {
-        self.simulate_after(lead, rec)
-            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &rec.y))
-    }
-
     /// Free-run RMS error over `rec` (∞ when the run diverges).
     pub fn rms_error(&self, rec: &Record) -> f64 {
         self.simulate(rec)

@@ -30,6 +30,20 @@ pub const SCHEMA: &str = "plantlab.diagnose_suite/1";
 /// The suite ship's servo rate limit, %/s (far above what a 100 % step over one period needs).
 const SHIP_SERVO_RATE_PCT_PER_S: f64 = 1e6;
 
+/// The effects that make physical sense on both piezo machines.
+const PIEZO_EFFECTS: [EffectKind; 10] = [
+    EffectKind::Delay,
+    EffectKind::ActuatorLag,
+    EffectKind::Saturation,
+    EffectKind::Hysteresis,
+    EffectKind::RateDependentHysteresis,
+    EffectKind::Creep,
+    EffectKind::Resonance,
+    EffectKind::CubicStiffness,
+    EffectKind::Quantization,
+    EffectKind::Drift,
+];
+
 /// How many cases the suite runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SuiteSize {
@@ -104,18 +118,7 @@ fn machines() -> Vec<Machine> {
             order: 2,
             hold_s: (2e-3, 1e-2),
             band_hz: (20.0, 1500.0),
-            effects: &[
-                E::Delay,
-                E::ActuatorLag,
-                E::Saturation,
-                E::Hysteresis,
-                E::RateDependentHysteresis,
-                E::Creep,
-                E::Resonance,
-                E::CubicStiffness,
-                E::Quantization,
-                E::Drift,
-            ],
+            effects: &PIEZO_EFFECTS,
             pairs: &[(E::Hysteresis, E::Creep), (E::Delay, E::Saturation)],
         },
         Machine {
@@ -126,18 +129,7 @@ fn machines() -> Vec<Machine> {
             order: 2,
             hold_s: (0.15, 0.6),
             band_hz: (0.5, 30.0),
-            effects: &[
-                E::Delay,
-                E::ActuatorLag,
-                E::Saturation,
-                E::Hysteresis,
-                E::RateDependentHysteresis,
-                E::Creep,
-                E::Resonance,
-                E::CubicStiffness,
-                E::Quantization,
-                E::Drift,
-            ],
+            effects: &PIEZO_EFFECTS,
             pairs: &[(E::Hysteresis, E::Resonance), (E::Delay, E::Drift)],
         },
         Machine {

@@ -362,6 +362,27 @@ impl Bench {
         study.run_csv(&format!("{name}.csv"), meta, 1, 1, &samples, &stats)?;
         Ok(Run { samples, stats })
     }
+
+    /// Drive a fresh `rig` open loop with `drive` (V; the firmware's law off); write `name`.csv.
+    fn open_loop(
+        &mut self,
+        study: &mut Study,
+        name: &str,
+        effects: &str,
+        rig: &PlantSpec,
+        drive: &[f64],
+    ) -> anyhow::Result<Run> {
+        let mut plant = rig.build()?;
+        self.run(
+            study,
+            name,
+            effects,
+            &ControllerConfig::Off,
+            &mut *plant,
+            drive,
+            &|_| 0.0,
+        )
+    }
 }
 
 fn figures(study: &mut Study) -> anyhow::Result<Figures> {
@@ -502,16 +523,7 @@ fn identify_g(
         .chain(chirp.iter().map(|c| BIAS_V + c))
         .chain(std::iter::repeat_n(BIAS_V, settle))
         .collect();
-    let mut plant = rig.build()?;
-    let run = bench.run(
-        study,
-        "frf_chirp",
-        effects,
-        &ControllerConfig::Off,
-        &mut *plant,
-        &drive,
-        &|_| 0.0,
-    )?;
+    let run = bench.open_loop(study, "frf_chirp", effects, rig, &drive)?;
     let (u, y) = (run.u(), run.y());
     let y0 = y[settle];
     let points: Vec<frf::BodePoint> = frf::estimate(
@@ -640,16 +652,7 @@ fn hysteresis_models(
             (0..n).map(move |k| 0.5 * peak * (1.0 - (2.0 * PI * k as f64 / n as f64).cos()))
         })
         .collect();
-    let mut plant = rig.build()?;
-    let run = bench.run(
-        study,
-        "hysteresis",
-        effects,
-        &ControllerConfig::Off,
-        &mut *plant,
-        &drive,
-        &|_| 0.0,
-    )?;
+    let run = bench.open_loop(study, "hysteresis", effects, rig, &drive)?;
     let y_um: Vec<f64> = run.y().iter().map(|v| v * 1e6).collect();
     let settings = hysteresis::Study {
         subsample: MODEL_STEP,
@@ -1164,16 +1167,7 @@ fn sim_to_real(
             .enumerate()
             .map(|(k, v)| ((BIAS_V + v) * (k as f64 / ramp).min(1.0)).clamp(0.0, 150.0))
             .collect();
-        let mut plant = rig.build()?;
-        let run = bench.run(
-            study,
-            name,
-            effects,
-            &ControllerConfig::Off,
-            &mut *plant,
-            &drive,
-            &|_| 0.0,
-        )?;
+        let run = bench.open_loop(study, name, effects, rig, &drive)?;
         records.push(Record::new(name, DT_S, run.u(), run.y()));
     }
     let nominal = read_transfer_function(&study.dir.join("g_identified.toml"), DT_S)?;
