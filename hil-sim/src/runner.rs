@@ -250,7 +250,13 @@ pub fn run_lockstep_paced<T: Transport>(
             y,
             r,
         }))?;
-        let deadline = Instant::now() + opts.response_timeout;
+        // A zero timeout never waits, so any instant already passed serves as its deadline
+        // (and saves a clock read each period).
+        let deadline = if opts.response_timeout.is_zero() {
+            start
+        } else {
+            Instant::now() + opts.response_timeout
+        };
         let mut sample = Sample {
             t,
             u: [0.0; MAX_CHANNELS],

@@ -212,11 +212,12 @@ pub fn plant_step_costs(steps: usize) -> anyhow::Result<Vec<(&'static str, f64, 
         for _ in 0..RUNS {
             let start = Instant::now();
             for _ in 0..chunk {
-                u.fill(drive[k % period]);
+                u.fill(drive[k]);
                 plant.advance(&u, dt);
                 plant.outputs_si(&mut y);
                 std::hint::black_box(&y);
-                k += 1;
+                // Wrap without a division: the figure is the plant's, not the loop's.
+                k = if k + 1 == period { 0 } else { k + 1 };
             }
             best = best.min(start.elapsed().as_secs_f64() * 1e9 / chunk as f64);
         }

@@ -97,8 +97,57 @@ pub const TAG_STATUS: u8 = 0x05;
 /// Tag byte of [`ErrorReport`].
 pub const TAG_ERROR: u8 = 0x06;
 
-/// The CRC used on every frame.
+/// The CRC used on every frame. On the host (`std`) it reads 16 bytes per table step (an 8 KiB
+/// table); on the microcontroller one byte per step (512 bytes of flash). Both give the same
+/// checksum.
+#[cfg(feature = "std")]
+pub(crate) const CRC16: crc::Crc<u16, crc::Table<16>> =
+    crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_IBM_3740);
+/// The CRC used on every frame (see the `std` build for the host's table).
+#[cfg(not(feature = "std"))]
 pub(crate) const CRC16: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
+
+/// Postcard output into a byte slice, written a byte at a time: a frame body is a few dozen
+/// bytes of varints, and postcard's own slice output copies each varint with a call to
+/// `memcpy`, which on the host costs more than the bytes. (The microcontroller keeps postcard's
+/// slice output: the byte-wise writer takes 4.3 KB more flash there.)
+#[cfg(feature = "std")]
+struct BodyWriter<'a> {
+    buf: &'a mut [u8],
+    len: usize,
+}
+
+#[cfg(feature = "std")]
+impl postcard::ser_flavors::Flavor for BodyWriter<'_> {
+    type Output = usize;
+
+    #[inline(always)]
+    fn try_push(&mut self, byte: u8) -> postcard::Result<()> {
+        let slot = self
+            .buf
+            .get_mut(self.len)
+            .ok_or(postcard::Error::SerializeBufferFull)?;
+        *slot = byte;
+        self.len += 1;
+        Ok(())
+    }
+
+    fn finalize(self) -> postcard::Result<usize> {
+        Ok(self.len)
+    }
+}
+
+/// Postcard-encode `value` into `buf`; returns the bytes written.
+#[cfg(feature = "std")]
+fn encode_body<T: Serialize>(value: &T, buf: &mut [u8]) -> postcard::Result<usize> {
+    postcard::serialize_with_flavor(value, BodyWriter { buf, len: 0 })
+}
+
+/// Postcard-encode `value` into `buf`; returns the bytes written.
+#[cfg(not(feature = "std"))]
+fn encode_body<T: Serialize>(value: &T, buf: &mut [u8]) -> postcard::Result<usize> {
+    postcard::to_slice(value, buf).map(|body| body.len())
+}
 
 /// Signal values of one frame, one per channel, as raw integer counts.
 pub type Channels = heapless::Vec<i32, MAX_CHANNELS>;
@@ -390,14 +439,14 @@ impl Frame {
                 .and_then(|n| body.get_mut(..n))
                 .ok_or(EncodeError::PayloadTooLong)?;
             let written = match self {
-                Frame::Hello(b) => postcard::to_slice(b, body_room),
-                Frame::Configure(b) => postcard::to_slice(b, body_room),
-                Frame::Sensor(b) => postcard::to_slice(b, body_room),
-                Frame::Actuate(b) => postcard::to_slice(b, body_room),
-                Frame::Status(b) => postcard::to_slice(b, body_room),
-                Frame::Error(b) => postcard::to_slice(b, body_room),
+                Frame::Hello(b) => encode_body(b, body_room),
+                Frame::Configure(b) => encode_body(b, body_room),
+                Frame::Sensor(b) => encode_body(b, body_room),
+                Frame::Actuate(b) => encode_body(b, body_room),
+                Frame::Status(b) => encode_body(b, body_room),
+                Frame::Error(b) => encode_body(b, body_room),
             };
-            written.map_err(|_| EncodeError::PayloadTooLong)?.len()
+            written.map_err(|_| EncodeError::PayloadTooLong)?
         };
         let payload_len = 1 + body_len;
         let crc = CRC16.checksum(raw.get(..payload_len).ok_or(EncodeError::PayloadTooLong)?);

@@ -10,7 +10,7 @@
 //! `g = A·d` is the stage's static gain (stack `d` times the flexure amplification `A`), `c` the
 //! crosstalk into the other axis, `ω = 2π·resonance_hz`, `ζ` the damping ratio. The Bouc–Wen
 //! state moves with the voltage jump at each sample (rate-independent), integrated in the voltage
-//! domain by RK4 in sub-steps of at most 0.1 V; the mechanics, when linear (no cubic stiffness),
+//! domain exactly (a polynomial step for the small jumps of a smooth drive); the mechanics, when linear (no cubic stiffness),
 //! by their exact zero-order-hold transition `exp(A·dt)` computed once per period length, and
 //! otherwise by RK4 with `substeps` fixed steps per control period; creep by its exact
 //! first-order step.
@@ -149,21 +149,25 @@ impl PiezoStageParams {
 /// Moving mass of one axis's platform, in kg: a small AFM flexure stage (the seed gives none).
 pub const MOVING_MASS_KG: f64 = 0.05;
 
-/// State of one axis.
-#[derive(Debug, Clone)]
-struct Axis {
-    x: f64,
-    v: f64,
-    h: f64,
-    u: f64,
-    creep: Option<CreepElements>,
-}
-
-/// The simulated stage.
+/// The simulated stage. The state is kept per quantity, one lane per axis (X, Y), so that both
+/// axes advance together.
 #[derive(Debug, Clone)]
 pub struct PiezoStage {
     p: PiezoStageParams,
-    axes: [Axis; 2],
+    /// Displacement of each axis, in m.
+    x: [f64; 2],
+    /// Velocity of each axis, in m/s.
+    v: [f64; 2],
+    /// Hysteretic voltage of each stack, in V.
+    h: [f64; 2],
+    /// Drive held over the last period, in V.
+    u: [f64; 2],
+    /// Creep elements of each axis (creep switched on).
+    creep: Option<[CreepElements; 2]>,
+    /// Static gain `g = A·d`, in m/V.
+    gain_m_per_v: f64,
+    /// Bouc–Wen `α`, `β` (1/V) and `γ` (1/V).
+    bouc_wen: [f64; 3],
     omega2: f64,
     two_zeta_omega: f64,
     /// Cubic stiffening `c/x_fs²` (0: linear flexure), in 1/m².
@@ -176,8 +180,8 @@ pub struct PiezoStage {
     transition_dt: f64,
 }
 
-/// Largest voltage increment of one RK4 sub-step of the hysteresis, in V.
-const HYSTERESIS_SUBSTEP_V: f64 = 0.1;
+/// Largest voltage jump the hysteresis takes by its polynomial step (larger ones: exactly), in V.
+const HYSTERESIS_POLYNOMIAL_V: f64 = 0.5;
 
 impl PiezoStage {
     /// A stage at rest (0 V, no hysteresis, no creep) with parameters `p` (validated); its
@@ -189,23 +193,27 @@ impl PiezoStage {
             None => p,
         };
         let omega = 2.0 * core::f64::consts::PI * p.resonance_hz;
-        // Creep grows from the stack's static displacement g·u (see `advance`).
-        let axis = Axis {
-            x: 0.0,
-            v: 0.0,
-            h: 0.0,
-            u: 0.0,
-            creep: p.effects.creep.as_ref().map(CreepElements::new),
-        };
         let stroke = p.gain_m_per_v() * (p.u_max_v - p.u_min_v);
         let cubic_per_m2 = p
             .effects
             .cubic_stiffness
             .map_or(0.0, |c| c.coefficient.unwrap_or(0.2) / (stroke * stroke));
+        let bw = &p.bouc_wen;
         Ok(Self {
+            x: [0.0; 2],
+            v: [0.0; 2],
+            h: [0.0; 2],
+            u: [0.0; 2],
+            // Creep grows from the stack's static displacement g·u (see `advance`).
+            creep: p
+                .effects
+                .creep
+                .as_ref()
+                .map(|c| [CreepElements::new(c), CreepElements::new(c)]),
+            gain_m_per_v: p.gain_m_per_v(),
+            bouc_wen: [bw.alpha as f64, bw.beta_per_v as f64, bw.gamma_per_v as f64],
             omega2: omega * omega,
             two_zeta_omega: 2.0 * p.damping_ratio * omega,
-            axes: [axis.clone(), axis],
             cubic_per_m2,
             transition: [[1.0, 0.0], [0.0, 1.0]],
             transition_dt: f64::NAN,
@@ -215,32 +223,107 @@ impl PiezoStage {
 
     /// The hysteretic voltage `h` of each axis (X, Y), in V: the stack displaces `g·(u − h)`.
     pub fn hysteresis_v(&self) -> [f64; 2] {
-        [self.axes[0].h, self.axes[1].h]
+        self.h
     }
 
-    fn bouc_wen_rate(&self, h: f64, du_sign: f64) -> f64 {
-        let bw = &self.p.bouc_wen;
-        bw.alpha as f64
-            - du_sign * (bw.beta_per_v as f64 * h + bw.gamma_per_v as f64 * du_sign * h.abs())
+    /// Move the hysteresis of one axis through the voltage jump `du`.
+    ///
+    /// In the voltage domain the Bouc–Wen law is `dh/du = α − c·h` with `c = sgn(du)·β +
+    /// sgn(h)·γ`: linear in `h` while `h` keeps its sign, so that
+    /// `h ← e^{−c·du}·h + α·(1 − e^{−c·du})/c` exactly. A jump of at most
+    /// [`HYSTERESIS_POLYNOMIAL_V`] (every period of a smooth drive) takes it with the Taylor
+    /// polynomial of `e^{−x}` to fourth order: `|x| = |c·du| ≤ 5.8e-3` for the seed's set, so
+    /// the truncation is below `x⁵/120 ≈ 6e-14` of `h − α/c`. Larger jumps, and any jump through
+    /// `h = 0`, are stepped exactly.
+    fn hysteresis_step(&self, h: f64, du: f64) -> f64 {
+        if du.abs() > HYSTERESIS_POLYNOMIAL_V {
+            return self.hysteresis_exact(h, du);
+        }
+        let [alpha, beta, gamma] = self.bouc_wen;
+        let beta = beta.copysign(du);
+        // Both signs of `h` are stepped from `du` alone and `h` only picks one, so that the
+        // chain from one period's `h` to the next is a compare, a multiply and an add.
+        let linear_step = |c: f64| {
+            let x = c * du;
+            // (1 − e^{−x})/x to third order (Estrin's split), times du; then e^{−x} = 1 − c·φ.
+            let phi = du * ((1.0 - 0.5 * x) + x * x * (1.0 / 6.0 - x / 24.0));
+            (1.0 - c * phi, alpha * phi)
+        };
+        let (decay, rise) = if h >= 0.0 {
+            linear_step(beta + gamma)
+        } else {
+            linear_step(beta - gamma)
+        };
+        let next = decay * h + rise;
+        if (next >= 0.0) != (h >= 0.0) {
+            return self.hysteresis_exact(h, du);
+        }
+        next
     }
 
-    /// Move the hysteresis of one axis through the voltage jump `du` (RK4 in the voltage domain).
-    fn hysteresis_step(&self, mut h: f64, du: f64) -> f64 {
-        if du == 0.0 {
-            return h;
+    /// The jump `du` stepped exactly: with the coefficient of the starting sign of `h`, and if
+    /// `h` reaches 0 on the way, from there with the other one (`h` leaves 0 in the direction of
+    /// `du`, since `dh/du = α > 0` there).
+    #[cold]
+    #[inline(never)]
+    fn hysteresis_exact(&self, h: f64, du: f64) -> f64 {
+        let [alpha, beta, gamma] = self.bouc_wen;
+        let beta = beta.copysign(du);
+        // h·e^{−c·r} + α·(1 − e^{−c·r})/c (α·r when c = 0).
+        let exact = |h: f64, c: f64, r: f64| {
+            let rise = if c == 0.0 {
+                alpha * r
+            } else {
+                -alpha * (-c * r).exp_m1() / c
+            };
+            h * (-c * r).exp() + rise
+        };
+        let c = beta + gamma.copysign(h);
+        let next = exact(h, c, du);
+        if (next >= 0.0) == (h >= 0.0) {
+            return next;
         }
-        let n = (du.abs() / HYSTERESIS_SUBSTEP_V).ceil().max(1.0);
-        let step = du / n;
-        let s = du.signum();
-        // dh/du = α − sgn(du)·β·h − γ·|h|, i.e. the Bouc–Wen rate divided by u'.
-        for _ in 0..n as u64 {
-            let k1 = self.bouc_wen_rate(h, s);
-            let k2 = self.bouc_wen_rate(h + 0.5 * step * k1, s);
-            let k3 = self.bouc_wen_rate(h + 0.5 * step * k2, s);
-            let k4 = self.bouc_wen_rate(h + step * k3, s);
-            h += step / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        // Where h reaches 0: e^{−c·r} = α/(α − c·h).
+        let to_zero = if c == 0.0 {
+            -h / alpha
+        } else {
+            (-c * h / alpha).ln_1p() / c
+        };
+        let rest = du - to_zero;
+        if !(to_zero.is_finite() && to_zero * du >= 0.0 && rest * du >= 0.0) {
+            return next;
         }
-        h
+        exact(0.0, beta + gamma.copysign(du), rest)
+    }
+
+    /// Recompute the zero-order-hold transition for the period `dt_s`.
+    #[cold]
+    #[inline(never)]
+    fn update_transition(&mut self, dt_s: f64) {
+        let a = nalgebra::Matrix2::new(0.0, 1.0, -self.omega2, -self.two_zeta_omega);
+        let phi = (a * dt_s).exp();
+        self.transition = [[phi[(0, 0)], phi[(0, 1)]], [phi[(1, 0)], phi[(1, 1)]]];
+        self.transition_dt = dt_s;
+    }
+
+    /// The nonlinear (cubic-stiffness) flexure toward the held targets `q`: RK4 in
+    /// [`PiezoStageParams::substeps`] fixed steps.
+    #[inline(never)]
+    fn advance_cubic_flexure(&mut self, q: [f64; 2], dt_s: f64) {
+        let h = dt_s / self.p.substeps as f64;
+        let (w2, tzw, k3) = (self.omega2, self.two_zeta_omega, self.cubic_per_m2);
+        let substeps = self.p.substeps;
+        for ((x, v), q) in self.x.iter_mut().zip(&mut self.v).zip(q) {
+            let f = |x: f64, v: f64| (v, w2 * (q - x - k3 * x * x * x) - tzw * v);
+            for _ in 0..substeps {
+                let (k1x, k1v) = f(*x, *v);
+                let (k2x, k2v) = f(*x + 0.5 * h * k1x, *v + 0.5 * h * k1v);
+                let (k3x, k3v) = f(*x + 0.5 * h * k2x, *v + 0.5 * h * k2v);
+                let (k4x, k4v) = f(*x + h * k3x, *v + h * k3v);
+                *x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+                *v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+            }
+        }
     }
 }
 
@@ -270,60 +353,44 @@ impl Plant for PiezoStage {
     }
 
     fn advance(&mut self, u: &[f64], dt_s: f64) {
-        let g = self.p.gain_m_per_v();
-        let (lo, hi) = self.input_limits();
-        for (i, &ui) in u.iter().take(2).enumerate() {
-            let ui = if ui.is_finite() { ui.clamp(lo, hi) } else { lo };
-            let du = ui - self.axes[i].u;
-            self.axes[i].h = self.hysteresis_step(self.axes[i].h, du);
-            self.axes[i].u = ui;
+        let (lo, hi) = (self.p.u_min_v, self.p.u_max_v);
+        let mut drive = self.u;
+        for (d, &ui) in drive.iter_mut().zip(u) {
+            *d = if ui.is_finite() { ui.clamp(lo, hi) } else { lo };
         }
-        let stack = [
-            g * (self.axes[0].u - self.axes[0].h),
-            g * (self.axes[1].u - self.axes[1].h),
-        ];
+        for (i, d) in drive.iter().enumerate() {
+            self.h[i] = self.hysteresis_step(self.h[i], d - self.u[i]);
+        }
+        self.u = drive;
+        let g = self.gain_m_per_v;
+        let stack = [g * (drive[0] - self.h[0]), g * (drive[1] - self.h[1])];
         let c = self.p.crosstalk;
-        let linear = self.cubic_per_m2 == 0.0;
-        if linear && self.transition_dt != dt_s {
-            let a = nalgebra::Matrix2::new(0.0, 1.0, -self.omega2, -self.two_zeta_omega);
-            let phi = (a * dt_s).exp();
-            self.transition = [[phi[(0, 0)], phi[(0, 1)]], [phi[(1, 0)], phi[(1, 1)]]];
-            self.transition_dt = dt_s;
+        let mut q = [stack[0] + c * stack[1], stack[1] + c * stack[0]];
+        if let Some(creep) = &mut self.creep {
+            for ((qi, z), d) in q.iter_mut().zip(creep.iter_mut()).zip(drive) {
+                *qi += z.sum();
+                z.advance(g * d, dt_s);
+            }
         }
+        if self.cubic_per_m2 != 0.0 {
+            self.advance_cubic_flexure(q, dt_s);
+            return;
+        }
+        if self.transition_dt != dt_s {
+            self.update_transition(dt_s);
+        }
+        // (x, v) ← Φ·(x, v) + (I − Φ)·(q, 0): exact for q held over the period.
         let [[p11, p12], [p21, p22]] = self.transition;
-        let h = dt_s / self.p.substeps as f64;
-        let (w2, tzw, k3) = (self.omega2, self.two_zeta_omega, self.cubic_per_m2);
+        let (x, v) = (self.x, self.v);
         for i in 0..2 {
-            let creep = self.axes[i].creep.as_ref().map_or(0.0, CreepElements::sum);
-            let q = stack[i] + c * stack[1 - i] + creep;
-            let a = &mut self.axes[i];
-            if linear {
-                // (x, v) ← Φ·(x, v) + (I − Φ)·(q, 0): exact for q held over the period.
-                let (x, v) = (a.x, a.v);
-                a.x = p11 * x + p12 * v + (1.0 - p11) * q;
-                a.v = p21 * x + p22 * v - p21 * q;
-                continue;
-            }
-            let f = |x: f64, v: f64| (v, w2 * (q - x - k3 * x * x * x) - tzw * v);
-            for _ in 0..self.p.substeps {
-                let (k1x, k1v) = f(a.x, a.v);
-                let (k2x, k2v) = f(a.x + 0.5 * h * k1x, a.v + 0.5 * h * k1v);
-                let (k3x, k3v) = f(a.x + 0.5 * h * k2x, a.v + 0.5 * h * k2v);
-                let (k4x, k4v) = f(a.x + h * k3x, a.v + h * k3v);
-                a.x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
-                a.v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
-            }
-        }
-        for a in &mut self.axes {
-            if let Some(creep) = &mut a.creep {
-                creep.advance(g * a.u, dt_s);
-            }
+            self.x[i] = p11 * x[i] + p12 * v[i] + (1.0 - p11) * q[i];
+            self.v[i] = p21 * x[i] + p22 * v[i] - p21 * q[i];
         }
     }
 
     fn outputs_si(&self, y: &mut [f64]) {
-        for (yi, a) in y.iter_mut().zip(&self.axes) {
-            *yi = a.x;
+        for (yi, x) in y.iter_mut().zip(&self.x) {
+            *yi = *x;
         }
     }
 }
@@ -353,7 +420,7 @@ mod tests {
         let mut stage = PiezoStage::new(p).unwrap();
         // Below the hysteresis: a small, steady drive, so q is constant after the first period.
         stage.advance(&[1.0, 0.0], 1e-4);
-        let q = stage.axes[0].u * stage.p.gain_m_per_v() - stage.axes[0].h * stage.p.gain_m_per_v();
+        let q = (stage.u[0] - stage.h[0]) * stage.p.gain_m_per_v();
         let mut worst: f64 = 0.0;
         for k in 1..=200 {
             let t = k as f64 * 1e-4;
@@ -363,10 +430,42 @@ mod tests {
                     - env
                         * ((omega_d * t).cos()
                             + zeta / (1.0 - zeta * zeta).sqrt() * (omega_d * t).sin()));
-            worst = worst.max((stage.axes[0].x - exact).abs());
+            worst = worst.max((stage.x[0] - exact).abs());
             stage.advance(&[1.0, 0.0], 1e-4);
         }
         assert!(worst < 1e-9 * q.abs(), "worst {worst:e} of q = {q:e}");
+    }
+
+    #[test]
+    fn hysteresis_steps_match_a_fine_rk4_reference() {
+        // The reference: RK4 of dh/du = α − sgn(du)·β·h − γ·|h| in 1 mV steps.
+        let stage = PiezoStage::new(PiezoStageParams::seed1()).unwrap();
+        let [alpha, beta, gamma] = stage.bouc_wen;
+        let rate = |h: f64, s: f64| alpha - s * beta * h - gamma * h.abs();
+        let reference = |mut h: f64, du: f64| {
+            let n = (du.abs() / 1e-3).ceil().max(1.0);
+            let (step, s) = (du / n, du.signum());
+            for _ in 0..n as u64 {
+                let k1 = rate(h, s);
+                let k2 = rate(h + 0.5 * step * k1, s);
+                let k3 = rate(h + 0.5 * step * k2, s);
+                let k4 = rate(h + step * k3, s);
+                h += step / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+            }
+            h
+        };
+        // Small and large jumps over two full cycles of the amplifier's range, through h = 0.
+        let (mut h, mut h_ref, mut u) = (0.0, 0.0, 0.0);
+        let mut worst: f64 = 0.0;
+        for k in 0..4000 {
+            let phase = core::f64::consts::TAU * k as f64 / 1000.0;
+            let target = 60.0 - 90.0 * phase.cos() + if k % 7 == 0 { 3.0 } else { 0.0 };
+            h = stage.hysteresis_step(h, target - u);
+            h_ref = reference(h_ref, target - u);
+            u = target;
+            worst = worst.max((h - h_ref).abs());
+        }
+        assert!(worst < 1e-8, "worst |Δh| = {worst:e} V");
     }
 
     #[test]
