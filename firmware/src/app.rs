@@ -19,8 +19,8 @@
 use crate::controller::{Controller, Law, CAPABILITIES};
 use plantlab_shared::frame::LinkCounters;
 use plantlab_shared::{
-    Actuate, ActuateFlags, Channels, DecodeError, ErrorCode, ErrorReport, Frame, FrameDecoder,
-    Hello, LinkConfig, Sensor, Status, MAX_FRAME_LEN,
+    encode_frame, Actuate, ActuateFlags, Channels, DecodeError, ErrorCode, ErrorReport, Frame,
+    FrameBody, FrameDecoder, Hello, LinkConfig, Sensor, Status, MAX_FRAME_LEN,
 };
 
 /// A counter of the target's cycles, for the cost of a control step.
@@ -98,7 +98,7 @@ impl<K: CycleCounter> App<K> {
         out: &mut W,
     ) -> Result<(), W::Error> {
         self.last_good_ms = now_ms;
-        send(out, &Frame::Hello(self.hello()))
+        send(out, &self.hello())
     }
 
     /// Take received bytes at time `now_ms`, writing every answer to `out`.
@@ -157,14 +157,14 @@ impl<K: CycleCounter> App<K> {
                 self.law = Law::Off;
                 self.configured = false;
                 self.failsafe = Failsafe::Off;
-                send(out, &Frame::Hello(self.hello()))?;
+                send(out, &self.hello())?;
                 if !peer.is_compatible() {
                     let report = ErrorReport::new(
                         ErrorCode::VersionMismatch,
                         "protocol_version",
                         peer.protocol_version as f32,
                     );
-                    send(out, &Frame::Error(report))?;
+                    send(out, &report)?;
                 }
                 Ok(())
             }
@@ -174,7 +174,7 @@ impl<K: CycleCounter> App<K> {
                     self.link = c.link;
                     self.configured = true;
                     self.failsafe = Failsafe::Off;
-                    send(out, &Frame::Status(self.status()))
+                    send(out, &self.status())
                 }
                 Err(report) => {
                     self.law = Law::Off;
@@ -182,12 +182,12 @@ impl<K: CycleCounter> App<K> {
                     self.failsafe = Failsafe::BadConfiguration;
                     self.counters.failsafe_entries =
                         self.counters.failsafe_entries.saturating_add(1);
-                    send(out, &Frame::Error(report))
+                    send(out, &report)
                 }
             },
             Frame::Sensor(s) => self.on_sensor(&s, out),
             // A Status from the host asks for ours.
-            Frame::Status(_) => send(out, &Frame::Status(self.status())),
+            Frame::Status(_) => send(out, &self.status()),
             // Frames only the firmware sends: counted as received, otherwise ignored.
             Frame::Actuate(_) | Frame::Error(_) => Ok(()),
         }
@@ -229,7 +229,7 @@ impl<K: CycleCounter> App<K> {
             cost,
             flags: ActuateFlags(flags),
         };
-        send(out, &Frame::Actuate(answer))
+        send(out, &answer)
     }
 
     fn enter_failsafe<W: embedded_io::Write>(
@@ -239,15 +239,16 @@ impl<K: CycleCounter> App<K> {
     ) -> Result<(), W::Error> {
         self.failsafe = cause;
         self.counters.failsafe_entries = self.counters.failsafe_entries.saturating_add(1);
-        send(out, &Frame::Status(self.status()))
+        send(out, &self.status())
     }
 }
 
-/// Encode and write one frame. Every frame this firmware builds fits [`MAX_FRAME_LEN`]; one that
-/// did not would be dropped rather than sent truncated.
-fn send<W: embedded_io::Write>(out: &mut W, frame: &Frame) -> Result<(), W::Error> {
+/// Encode and write one frame (only the kinds the firmware sends are encoded, so only their
+/// encoders take flash). Every frame this firmware builds fits [`MAX_FRAME_LEN`]; one that did
+/// not would be dropped rather than sent truncated.
+fn send<W: embedded_io::Write, B: FrameBody>(out: &mut W, body: &B) -> Result<(), W::Error> {
     let mut buf = [0u8; MAX_FRAME_LEN];
-    match frame.encode(&mut buf) {
+    match encode_frame(body, &mut buf) {
         Ok(n) => out.write_all(buf.get(..n).unwrap_or(&[])),
         Err(_) => Ok(()),
     }

@@ -1,5 +1,5 @@
-//! XY piezo stage law (seed 1): per axis, Bouc–Wen inverse feedforward plus PI with
-//! anti-windup, all in fixed point; outputs in DAC counts.
+//! XY piezo stage law (seed 1; X alone for a single-axis stage): per axis, Bouc–Wen inverse
+//! feedforward plus PI with anti-windup, all in fixed point; outputs in DAC counts.
 
 use crate::bouc_wen::{BoucWenInverse, BoucWenInverseConfig, BoucWenRangeError, MAX_SPAN_V};
 use crate::controller::{Controller, StepFlags};
@@ -123,8 +123,12 @@ fn axis_step(
 }
 
 impl Controller for PiezoStage {
+    /// One period for the axes the Sensor frame carries: both (X, Y), or X alone for a
+    /// single-axis stage (then one output). No channel, or fewer references than measurements,
+    /// is a bad input.
     fn step(&mut self, y: &[i32], r: &[i32], u: &mut Channels) -> StepFlags {
-        let (Some(y), Some(r)) = (y.get(..AXES), r.get(..AXES)) else {
+        let axes = y.len().min(AXES);
+        let (Some(y), Some(r), true) = (y.get(..axes), r.get(..axes), axes > 0) else {
             self.safe_output(u);
             return StepFlags {
                 saturated: false,
@@ -179,9 +183,26 @@ mod tests {
                 assert!(u.iter().all(|&c| (-10_923..=54_613).contains(&c)), "{u:?}");
             }
         }
-        let f = law.step(&[1], &[1], &mut u);
+        let f = law.step(&[], &[], &mut u);
         assert!(f.bad_input);
         assert_eq!(u.as_slice(), &[0, 0]);
+        let f = law.step(&[1, 1], &[1], &mut u);
+        assert!(f.bad_input);
+        assert_eq!(u.as_slice(), &[0, 0]);
+    }
+
+    #[test]
+    fn a_single_axis_frame_drives_x_alone_as_in_the_two_axis_run() {
+        let p = PiezoStageParams::seed1(true);
+        let (mut one, mut two) = (PiezoStage::new(&p).unwrap(), PiezoStage::new(&p).unwrap());
+        let (mut u1, mut u2) = (Channels::new(), Channels::new());
+        for k in 0..400 {
+            let (y, r) = (k * 150, k * 160);
+            assert!(!one.step(&[y], &[r], &mut u1).bad_input);
+            two.step(&[y, 0], &[r, 0], &mut u2);
+            assert_eq!(u1.len(), 1);
+            assert_eq!(u1[0], u2[0], "step {k}");
+        }
     }
 
     #[test]

@@ -490,7 +490,7 @@ fn qemu_figures(
             "instructions",
         ),
         Figure::new("mcu_flash_bytes", size.flash as f64, "bytes"),
-        Figure::new("mcu_static_ram_bytes", size.static_ram as f64, "bytes"),
+        Figure::new("mcu_ram_bytes", size.static_ram as f64, "bytes"),
     ]);
     Ok(figures)
 }

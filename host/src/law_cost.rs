@@ -154,7 +154,13 @@ pub fn law_scripts(steps: usize) -> Vec<LawScript> {
     vec![
         LawScript {
             name: "bw_inverse_pi",
-            what: "Bouc–Wen inverse + PI, 2 axes",
+            what: "Bouc–Wen inverse + PI, one axis",
+            controller: ControllerConfig::PiezoStage(piezo),
+            sensors: tracking_script(steps, 1e-4, 1, 80_000.0),
+        },
+        LawScript {
+            name: "bw_inverse_pi_xy",
+            what: "Bouc–Wen inverse + PI, both axes of the XY stage",
             controller: ControllerConfig::PiezoStage(piezo),
             sensors: tracking_script(steps, 1e-4, 2, 80_000.0),
         },

@@ -428,41 +428,78 @@ impl Frame {
 
     /// Encode into `out` as a complete wire frame (COBS, ending in `0x00`); returns its length.
     pub fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
-        let mut raw = [0u8; MAX_PAYLOAD_LEN];
-        let body_len = {
-            let (tag, body) = raw.split_first_mut().ok_or(EncodeError::PayloadTooLong)?;
-            *tag = self.tag();
-            // Leave two bytes for the CRC.
-            let body_room = body
-                .len()
-                .checked_sub(2)
-                .and_then(|n| body.get_mut(..n))
-                .ok_or(EncodeError::PayloadTooLong)?;
-            let written = match self {
-                Frame::Hello(b) => encode_body(b, body_room),
-                Frame::Configure(b) => encode_body(b, body_room),
-                Frame::Sensor(b) => encode_body(b, body_room),
-                Frame::Actuate(b) => encode_body(b, body_room),
-                Frame::Status(b) => encode_body(b, body_room),
-                Frame::Error(b) => encode_body(b, body_room),
-            };
-            written.map_err(|_| EncodeError::PayloadTooLong)?
-        };
-        let payload_len = 1 + body_len;
-        let crc = CRC16.checksum(raw.get(..payload_len).ok_or(EncodeError::PayloadTooLong)?);
-        raw.get_mut(payload_len..payload_len + 2)
-            .ok_or(EncodeError::PayloadTooLong)?
-            .copy_from_slice(&crc.to_le_bytes());
-        let payload = raw
-            .get(..payload_len + 2)
-            .ok_or(EncodeError::PayloadTooLong)?;
-        // encode_buf needs the worst-case room, checked here so that it cannot panic.
-        if out.len() < corncobs::max_encoded_len(payload.len()) {
-            return Err(EncodeError::BufferTooSmall);
+        match self {
+            Frame::Hello(b) => encode_frame(b, out),
+            Frame::Configure(b) => encode_frame(b, out),
+            Frame::Sensor(b) => encode_frame(b, out),
+            Frame::Actuate(b) => encode_frame(b, out),
+            Frame::Status(b) => encode_frame(b, out),
+            Frame::Error(b) => encode_frame(b, out),
         }
-        // The count includes the terminating 0x00.
-        Ok(corncobs::encode_buf(payload, out))
     }
+}
+
+/// The body of one frame kind, with that kind's tag byte.
+pub trait FrameBody: Serialize {
+    /// Tag byte of the kind on the wire.
+    const TAG: u8;
+}
+
+impl FrameBody for Hello {
+    const TAG: u8 = TAG_HELLO;
+}
+impl FrameBody for Configure {
+    const TAG: u8 = TAG_CONFIGURE;
+}
+impl FrameBody for Sensor {
+    const TAG: u8 = TAG_SENSOR;
+}
+impl FrameBody for Actuate {
+    const TAG: u8 = TAG_ACTUATE;
+}
+impl FrameBody for Status {
+    const TAG: u8 = TAG_STATUS;
+}
+impl FrameBody for ErrorReport {
+    const TAG: u8 = TAG_ERROR;
+}
+
+/// Encode `body` into `out` as a complete wire frame of its kind (COBS, ending in `0x00`);
+/// returns its length. The same bytes as [`Frame::encode`] of that frame; a sender that builds
+/// only some kinds (the firmware never sends Configure or Sensor) links only their encoders.
+pub fn encode_frame<B: FrameBody>(body: &B, out: &mut [u8]) -> Result<usize, EncodeError> {
+    let mut raw = [0u8; MAX_PAYLOAD_LEN];
+    let (tag, rest) = raw.split_first_mut().ok_or(EncodeError::PayloadTooLong)?;
+    *tag = B::TAG;
+    // Leave two bytes for the CRC.
+    let body_room = rest
+        .len()
+        .checked_sub(2)
+        .and_then(|n| rest.get_mut(..n))
+        .ok_or(EncodeError::PayloadTooLong)?;
+    let body_len = encode_body(body, body_room).map_err(|_| EncodeError::PayloadTooLong)?;
+    seal_frame(&mut raw, 1 + body_len, out)
+}
+
+/// Append the CRC to the `payload_len` bytes of `raw` (tag and body), COBS-stuff them into `out`.
+fn seal_frame(
+    raw: &mut [u8; MAX_PAYLOAD_LEN],
+    payload_len: usize,
+    out: &mut [u8],
+) -> Result<usize, EncodeError> {
+    let crc = CRC16.checksum(raw.get(..payload_len).ok_or(EncodeError::PayloadTooLong)?);
+    raw.get_mut(payload_len..payload_len + 2)
+        .ok_or(EncodeError::PayloadTooLong)?
+        .copy_from_slice(&crc.to_le_bytes());
+    let payload = raw
+        .get(..payload_len + 2)
+        .ok_or(EncodeError::PayloadTooLong)?;
+    // encode_buf needs the worst-case room, checked here so that it cannot panic.
+    if out.len() < corncobs::max_encoded_len(payload.len()) {
+        return Err(EncodeError::BufferTooSmall);
+    }
+    // The count includes the terminating 0x00.
+    Ok(corncobs::encode_buf(payload, out))
 }
 
 #[cfg(test)]

@@ -23,7 +23,7 @@ pub mod params;
 
 pub use decoder::{DecodeError, FrameDecoder};
 pub use frame::{
-    Actuate, ActuateFlags, Channels, Configure, ControllerConfig, EncodeError, ErrorCode,
-    ErrorReport, Frame, Hello, LinkConfig, Sensor, Status, MAX_CHANNELS, MAX_FRAME_LEN,
-    MAX_PAYLOAD_LEN, PROTOCOL_VERSION, SCHEMA_HASH,
+    encode_frame, Actuate, ActuateFlags, Channels, Configure, ControllerConfig, EncodeError,
+    ErrorCode, ErrorReport, Frame, FrameBody, Hello, LinkConfig, Sensor, Status, MAX_CHANNELS,
+    MAX_FRAME_LEN, MAX_PAYLOAD_LEN, PROTOCOL_VERSION, SCHEMA_HASH,
 };

@@ -54,7 +54,12 @@ fn corrupted_configurations_are_refused_or_run_safely() {
                         if matches!(config, ControllerConfig::Off) {
                             continue;
                         }
-                        assert_eq!(u.len(), safe.len(), "{}: channel count", script.name);
+                        // The stage law answers for the axes the frame carries (1 or 2).
+                        let expected = match config {
+                            ControllerConfig::PiezoStage(_) if !flags.bad_input => channels,
+                            _ => safe.len(),
+                        };
+                        assert_eq!(u.len(), expected, "{}: channel count", script.name);
                         if flags.bad_input {
                             assert_eq!(
                                 u, safe,
