@@ -2,14 +2,21 @@
 //! actuator (G(s) with its asymmetric Prandtl–Ishlinskii hysteresis) tracking a 0.5 Hz,
 //! 200 µm sinusoid. The Prandtl–Ishlinskii inverse feedforward, with a model identified from an
 //! open-loop sweep of the same plant, must track far better than the same integral loop alone
-//! (measured: 15.8 µm against 44.7 µm RMS; the symmetric 10-operator model leaves the plant's
-//! asymmetry).
+//! (measured: 9.8 µm against 37.0 µm RMS; the symmetric 10-operator model leaves the plant's
+//! asymmetry). The MLP inverse-model law, with a network trained on the host
+//! ([`BpNetwork::to_mlp_params`]), must give the host network's drives and keep the actuator near
+//! the reference (measured: 24.7 µm RMS, feedforward alone, from a network trained one step
+//! ahead).
 
-use plantlab_hil::plant::{Plant, PlantSpec};
+use indicatif::ProgressBar;
+use plantlab_hil::plant::PlantSpec;
 use plantlab_hil::runner::RunOptions;
 use plantlab_hil::session::{FirmwareChoice, Session};
+use plantlab_host::identify::bp::{BpNetwork, Initial, Lm};
 use plantlab_host::identify::play::PrandtlIshlinskii;
-use plantlab_shared::params::{LoopIo, PidParams, PrandtlIshlinskiiModel, PrandtlIshlinskiiParams};
+use plantlab_shared::params::{
+    LoopIo, PidParams, PrandtlIshlinskiiModel, PrandtlIshlinskiiParams, MLP_HIDDEN,
+};
 use plantlab_shared::ControllerConfig;
 use std::time::Duration;
 
@@ -18,9 +25,18 @@ const DT_S: f64 = 1e-3;
 /// well below its 58 rad/s mode.
 const KI_V_PER_M_S: f32 = 2.5e6;
 
+/// The seed-5 loop at 1 kHz with the plant's own DAC (count and range) and 0.1 µm counts.
 fn io() -> LoopIo {
+    let plant = PlantSpec::by_name("piezo_actuator")
+        .unwrap()
+        .build()
+        .unwrap();
+    let (u_min, u_max) = plant.input_limits();
     LoopIo {
         dt_s: DT_S as f32,
+        dac_lsb: plant.dac_lsb() as f32,
+        u_min: u_min as f32,
+        u_max: u_max as f32,
         ..LoopIo::PIEZO_10KHZ
     }
 }
@@ -30,23 +46,30 @@ fn reference(t: f64, r: &mut [f64]) {
     r[0] = 120e-6 - 100e-6 * (std::f64::consts::TAU * 0.5 * t).cos();
 }
 
-/// A Prandtl–Ishlinskii model of the actuator from an open-loop triangle sweep (0…150 V, 0.1 Hz,
-/// two cycles), with 10 operators.
-fn identified_model() -> PrandtlIshlinskiiModel {
+/// The actuator's open-loop response (m) to the drive `v(t)` (V), one sample per period.
+fn open_loop(steps: usize, v: impl Fn(f64) -> f64) -> (Vec<f64>, Vec<f64>) {
     let mut plant = PlantSpec::by_name("piezo_actuator")
         .unwrap()
         .build()
         .unwrap();
     let (mut u, mut y) = (Vec::new(), Vec::new());
     let mut out = [0.0];
-    for k in 0..20_000 {
-        let phase = (k as f64 * DT_S * 0.1).fract();
-        let v = 150.0 * (1.0 - (2.0 * phase - 1.0).abs());
-        plant.advance(&[v], DT_S);
+    for k in 0..steps {
+        let drive = v(k as f64 * DT_S);
+        plant.advance(&[drive], DT_S);
         plant.outputs_si(&mut out);
-        u.push(v);
+        u.push(drive);
         y.push(out[0]);
     }
+    (u, y)
+}
+
+/// A Prandtl–Ishlinskii model of the actuator from an open-loop triangle sweep (0…150 V, 0.1 Hz,
+/// two cycles), with 10 operators.
+fn identified_model() -> PrandtlIshlinskiiModel {
+    let (u, y) = open_loop(20_000, |t| {
+        150.0 * (1.0 - (2.0 * (0.1 * t).fract() - 1.0).abs())
+    });
     let model = PrandtlIshlinskii::fit(&u, &y, 10).unwrap();
     PrandtlIshlinskiiModel {
         thresholds_v: model.thresholds.iter().map(|&r| r as f32).collect(),
@@ -108,4 +131,74 @@ fn prandtl_ishlinskii_inverse_feedforward_tracks_far_better_than_the_loop_alone(
         with_inverse < 20e-6,
         "{with_inverse:e} m of a 100 µm amplitude"
     );
+}
+
+#[test]
+fn mlp_law_runs_the_host_trained_inverse_network_on_the_actuator() {
+    // Inverse training data: drives that sweep 0…120 V at 0.2–0.8 Hz with varying amplitude.
+    let (u, y) = open_loop(12_000, |t| {
+        let amplitude = 40.0 + 20.0 * (0.07 * std::f64::consts::TAU * t).sin();
+        amplitude * (1.0 - (std::f64::consts::TAU * (0.2 + 0.05 * t) * t).cos())
+    });
+    let y_before: Vec<f64> = std::iter::once(0.0)
+        .chain(y.iter().copied())
+        .take(y.len())
+        .collect();
+    let fit = BpNetwork::fit(
+        &y,
+        &y_before,
+        &u,
+        MLP_HIDDEN,
+        &Initial::Random {
+            range: 0.5,
+            seed: 1,
+        },
+        &Lm {
+            max_epochs: 100,
+            ..Lm::default()
+        },
+        &ProgressBar::hidden(),
+    )
+    .unwrap();
+    let params = fit.network.to_mlp_params(io()).unwrap();
+    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
+    let mut plant = PlantSpec::by_name("piezo_actuator")
+        .unwrap()
+        .build()
+        .unwrap();
+    let opts = RunOptions {
+        dt_s: DT_S,
+        steps: 3_000,
+        seed: 1,
+        response_timeout: Duration::ZERO,
+    };
+    let (mut r, mut drive, mut error) = (Vec::new(), Vec::new(), Vec::new());
+    session
+        .run(
+            &ControllerConfig::Mlp(params),
+            plant.as_mut(),
+            &reference,
+            &opts,
+            |s| {
+                r.push(s.r[0]);
+                drive.push(s.u[0]);
+                error.push(s.r[0] - s.y[0]);
+            },
+        )
+        .unwrap();
+    // The host network in free run on the same references: the firmware's drive, to within
+    // its DAC count (2.7 mV) and its f32 arithmetic.
+    let r_before: Vec<f64> = std::iter::once(r[0]).chain(r.iter().copied()).collect();
+    let host = fit.network.simulate(&r, &r_before[..r.len()], 0.0);
+    let (lo, hi) = (io().u_min as f64, io().u_max as f64);
+    let worst = host
+        .iter()
+        .zip(&drive)
+        .map(|(h, d)| (h.clamp(lo, hi) - d).abs())
+        .fold(0.0, f64::max);
+    eprintln!("MLP law vs host network: worst |Δu| {worst:.4} V");
+    assert!(worst < 0.1, "worst |Δu| = {worst} V");
+    let rms = (error[1000..].iter().map(|e| e * e).sum::<f64>() / 2000.0).sqrt();
+    eprintln!("RMS error: MLP inverse feedforward {:.2} µm", rms * 1e6);
+    assert!(rms < 40e-6, "{rms:e} m of a 100 µm amplitude");
 }

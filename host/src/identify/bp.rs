@@ -11,6 +11,7 @@ use super::metrics::DataError;
 use super::search_space::{Bounds, Optimum};
 use indicatif::ProgressBar;
 use nalgebra::{DMatrix, DVector};
+use plantlab_shared::params::{LoopIo, MlpParams, MLP_HIDDEN};
 use rand::{Rng, SeedableRng};
 
 /// Network inputs per sample.
@@ -314,6 +315,48 @@ impl BpNetwork {
         (0..y_measured.len())
             .map(|t| self.output(x[t], u[t], y_measured[t.saturating_sub(1)]))
             .collect()
+    }
+
+    /// The firmware's MLP feedforward ([`MlpParams`]) computing this network, on the loop `io`,
+    /// for a network trained as an inverse model: inputs `x` = the displacement now, `u` = the
+    /// displacement one period before, `y_prev` = the previous drive, and output the drive. The
+    /// firmware scales each input by a factor only, so the centres of the input scalings move
+    /// into the hidden biases, and the output scaling into the output weights and bias. `None`
+    /// unless the network has the firmware's 12 hidden neurons.
+    pub fn to_mlp_params(&self, io: LoopIo) -> Option<MlpParams> {
+        if self.hidden != MLP_HIDDEN || self.weights.len() != weight_count(MLP_HIDDEN) {
+            return None;
+        }
+        let s = &self.input_scales;
+        let input_scale = [0, 1, 2].map(|i| (1.0 / s[i].half_span) as f32);
+        let (mut hidden_weights, mut hidden_biases, mut output_weights) = (
+            heapless::Vec::new(),
+            heapless::Vec::new(),
+            heapless::Vec::new(),
+        );
+        for neuron in self.weights.chunks_exact(INPUTS + 1).take(MLP_HIDDEN) {
+            // w·(v − c)/h + b = w·(v/h) + (b − w·c/h).
+            let shift: f64 = (0..INPUTS)
+                .map(|i| neuron[i] * s[i].centre / s[i].half_span)
+                .sum();
+            for &w in &neuron[..INPUTS] {
+                hidden_weights.push(w as f32).ok()?;
+            }
+            hidden_biases.push((neuron[INPUTS] - shift) as f32).ok()?;
+        }
+        let out = &self.output_scale;
+        let tail = &self.weights[(INPUTS + 1) * MLP_HIDDEN..];
+        for &w in &tail[..MLP_HIDDEN] {
+            output_weights.push((w * out.half_span) as f32).ok()?;
+        }
+        Some(MlpParams {
+            io,
+            input_scale,
+            hidden_weights,
+            hidden_biases,
+            output_weights,
+            output_bias: (tail[MLP_HIDDEN] * out.half_span + out.centre) as f32,
+        })
     }
 
     /// Free-run output: each step sees the network's own last output, starting from `y0`.
