@@ -9,7 +9,7 @@
 //! ahead).
 
 use indicatif::ProgressBar;
-use plantlab_hil::plant::PlantSpec;
+use plantlab_hil::plant::{Plant, PlantSpec};
 use plantlab_hil::runner::RunOptions;
 use plantlab_hil::session::{FirmwareChoice, Session};
 use plantlab_host::identify::bp::{BpNetwork, Initial, Lm};
@@ -27,10 +27,7 @@ const KI_V_PER_M_S: f32 = 2.5e6;
 
 /// The seed-5 loop at 1 kHz with the plant's own DAC (count and range) and 0.1 µm counts.
 fn io() -> LoopIo {
-    let plant = PlantSpec::by_name("piezo_actuator")
-        .unwrap()
-        .build()
-        .unwrap();
+    let plant = actuator();
     let (u_min, u_max) = plant.input_limits();
     LoopIo {
         dt_s: DT_S as f32,
@@ -48,10 +45,7 @@ fn reference(t: f64, r: &mut [f64]) {
 
 /// The actuator's open-loop response (m) to the drive `v(t)` (V), one sample per period.
 fn open_loop(steps: usize, v: impl Fn(f64) -> f64) -> (Vec<f64>, Vec<f64>) {
-    let mut plant = PlantSpec::by_name("piezo_actuator")
-        .unwrap()
-        .build()
-        .unwrap();
+    let mut plant = actuator();
     let (mut u, mut y) = (Vec::new(), Vec::new());
     let mut out = [0.0];
     for k in 0..steps {
@@ -77,50 +71,60 @@ fn identified_model() -> PrandtlIshlinskiiModel {
     }
 }
 
-/// RMS tracking error over the last 6 s of a 10 s run of `controller`, in m.
-fn rms_error(controller: &ControllerConfig) -> f64 {
-    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
-    let mut plant = PlantSpec::by_name("piezo_actuator")
+/// The seed-5 actuator, nominal.
+fn actuator() -> Box<dyn Plant + Send> {
+    PlantSpec::by_name("piezo_actuator")
         .unwrap()
         .build()
-        .unwrap();
+        .unwrap()
+}
+
+/// `steps` periods of `controller` on the actuator, in-process: `(r, y, u)` of each period
+/// (m, m, V); every period answered, none in failsafe.
+fn closed_loop(controller: &ControllerConfig, steps: usize) -> Vec<[f64; 3]> {
+    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
+    let mut plant = actuator();
     let opts = RunOptions {
         dt_s: DT_S,
-        steps: 10_000,
+        steps,
         seed: 1,
         response_timeout: Duration::ZERO,
     };
-    let (mut sum, mut n) = (0.0, 0);
+    let mut periods = Vec::with_capacity(steps);
     let stats = session
         .run(controller, plant.as_mut(), &reference, &opts, |s| {
-            if s.t >= 4.0 {
-                sum += (s.r[0] - s.y[0]).powi(2);
-                n += 1;
-            }
+            periods.push([s.r[0], s.y[0], s.u[0]]);
         })
         .unwrap();
     assert_eq!(stats.answered, stats.steps, "every period answered");
     assert_eq!(stats.failsafe_steps, 0);
-    (sum / n as f64).sqrt()
+    periods
+}
+
+/// RMS tracking error of `periods` from `from` on, in m.
+fn rms_error(periods: &[[f64; 3]], from: usize) -> f64 {
+    let tail = &periods[from..];
+    (tail.iter().map(|[r, y, _]| (r - y).powi(2)).sum::<f64>() / tail.len() as f64).sqrt()
 }
 
 #[test]
 fn prandtl_ishlinskii_inverse_feedforward_tracks_far_better_than_the_loop_alone() {
-    let with_inverse = rms_error(&ControllerConfig::PrandtlIshlinskii(
-        PrandtlIshlinskiiParams {
-            io: io(),
-            kp_v_per_m: 0.0,
-            ki_v_per_m_s: KI_V_PER_M_S,
-            model: identified_model(),
-        },
-    ));
-    let alone = rms_error(&ControllerConfig::Pid(PidParams {
+    // 10 s runs, judged on the last 6 s.
+    let inverse = ControllerConfig::PrandtlIshlinskii(PrandtlIshlinskiiParams {
+        io: io(),
+        kp_v_per_m: 0.0,
+        ki_v_per_m_s: KI_V_PER_M_S,
+        model: identified_model(),
+    });
+    let with_inverse = rms_error(&closed_loop(&inverse, 10_000), 4_000);
+    let integral = ControllerConfig::Pid(PidParams {
         io: io(),
         kp: 0.0,
         ki_per_s: KI_V_PER_M_S,
         kd_s: 0.0,
         derivative_filter_s: 0.0,
-    }));
+    });
+    let alone = rms_error(&closed_loop(&integral, 10_000), 4_000);
     eprintln!(
         "RMS error: PI inverse + I {:.2} µm, I alone {:.2} µm",
         with_inverse * 1e6,
@@ -161,31 +165,9 @@ fn mlp_law_runs_the_host_trained_inverse_network_on_the_actuator() {
     )
     .unwrap();
     let params = fit.network.to_mlp_params(io()).unwrap();
-    let mut session = Session::open(&FirmwareChoice::InProcess).unwrap();
-    let mut plant = PlantSpec::by_name("piezo_actuator")
-        .unwrap()
-        .build()
-        .unwrap();
-    let opts = RunOptions {
-        dt_s: DT_S,
-        steps: 3_000,
-        seed: 1,
-        response_timeout: Duration::ZERO,
-    };
-    let (mut r, mut drive, mut error) = (Vec::new(), Vec::new(), Vec::new());
-    session
-        .run(
-            &ControllerConfig::Mlp(params),
-            plant.as_mut(),
-            &reference,
-            &opts,
-            |s| {
-                r.push(s.r[0]);
-                drive.push(s.u[0]);
-                error.push(s.r[0] - s.y[0]);
-            },
-        )
-        .unwrap();
+    let periods = closed_loop(&ControllerConfig::Mlp(params), 3_000);
+    let r: Vec<f64> = periods.iter().map(|p| p[0]).collect();
+    let drive: Vec<f64> = periods.iter().map(|p| p[2]).collect();
     // The host network in free run on the same references: the firmware's drive, to within
     // its DAC count (2.7 mV) and its f32 arithmetic.
     let r_before: Vec<f64> = std::iter::once(r[0]).chain(r.iter().copied()).collect();
@@ -198,7 +180,7 @@ fn mlp_law_runs_the_host_trained_inverse_network_on_the_actuator() {
         .fold(0.0, f64::max);
     eprintln!("MLP law vs host network: worst |Δu| {worst:.4} V");
     assert!(worst < 0.1, "worst |Δu| = {worst} V");
-    let rms = (error[1000..].iter().map(|e| e * e).sum::<f64>() / 2000.0).sqrt();
+    let rms = rms_error(&periods, 1_000);
     eprintln!("RMS error: MLP inverse feedforward {:.2} µm", rms * 1e6);
     assert!(rms < 40e-6, "{rms:e} m of a 100 µm amplitude");
 }

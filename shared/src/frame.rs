@@ -445,24 +445,23 @@ pub trait FrameBody: Serialize {
     const TAG: u8;
 }
 
-impl FrameBody for Hello {
-    const TAG: u8 = TAG_HELLO;
+/// `impl FrameBody` for each body type with its tag.
+macro_rules! frame_bodies {
+    ($($body:ty => $tag:expr),* $(,)?) => {
+        $(impl FrameBody for $body {
+            const TAG: u8 = $tag;
+        })*
+    };
 }
-impl FrameBody for Configure {
-    const TAG: u8 = TAG_CONFIGURE;
-}
-impl FrameBody for Sensor {
-    const TAG: u8 = TAG_SENSOR;
-}
-impl FrameBody for Actuate {
-    const TAG: u8 = TAG_ACTUATE;
-}
-impl FrameBody for Status {
-    const TAG: u8 = TAG_STATUS;
-}
-impl FrameBody for ErrorReport {
-    const TAG: u8 = TAG_ERROR;
-}
+
+frame_bodies!(
+    Hello => TAG_HELLO,
+    Configure => TAG_CONFIGURE,
+    Sensor => TAG_SENSOR,
+    Actuate => TAG_ACTUATE,
+    Status => TAG_STATUS,
+    ErrorReport => TAG_ERROR,
+);
 
 /// Encode `body` into `out` as a complete wire frame of its kind (COBS, ending in `0x00`);
 /// returns its length. The same bytes as [`Frame::encode`] of that frame; a sender that builds
