@@ -3,7 +3,8 @@
 
 use super::data::Record;
 use super::model::{
-    fit, Exogenous, Feedback, Fitted, InputMap, OutputMap, Scales, Structure, REFINE_PASSES,
+    fit_from, Exogenous, Feedback, Fitted, InputMap, Model, OutputMap, Scales, Structure,
+    REFINE_PASSES,
 };
 use std::collections::BTreeMap;
 
@@ -56,6 +57,10 @@ pub struct Context {
     /// The lattice (step, a point on it) the measured output lies on, when it is read by a
     /// quantizing sensor (see [`output_lattice`]).
     pub y_lattice: Option<(f64, f64)>,
+    /// The nominal's output recursion coefficients `a_i` (`ŷ_k = Σ a_i ŷ_{k−i} + …`): every fit
+    /// starts its Steiglitz–McBride passes from the nominal's poles (empty: from the
+    /// equation-error fit alone).
+    pub nominal_poles: Vec<f64>,
 }
 
 fn range(x: &[f64]) -> (f64, f64) {
@@ -77,7 +82,25 @@ impl Context {
             y_range: range(&train.y),
             dt_s: train.dt_s,
             y_lattice: output_lattice(&train.y),
+            nominal_poles: Vec::new(),
         }
+    }
+
+    /// The same context whose fits start from the poles of `nominal`.
+    pub fn starting_from(mut self, nominal: &Model) -> Context {
+        self.nominal_poles = nominal.theta[..nominal.structure.na].to_vec();
+        self
+    }
+
+    /// Fit `structure` on `train` with `passes` refinement passes, from the nominal's poles.
+    fn fit(&self, structure: &Structure, train: &Record, passes: usize) -> Option<Fitted> {
+        fit_from(
+            structure,
+            train,
+            &self.scales,
+            passes,
+            Some(self.nominal_poles.as_slice()).filter(|a| !a.is_empty()),
+        )
     }
 }
 
@@ -535,7 +558,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
         }
     };
     let score = |p: &[f64], v: usize| {
-        fit(&effect.build(ctx, p, v), train, &ctx.scales, SEARCH_PASSES)
+        ctx.fit(&effect.build(ctx, p, v), train, SEARCH_PASSES)
             .map_or(f64::INFINITY, |f| f.train_rms)
     };
     let mut best: Option<(f64, Vec<f64>, usize)> = None;
@@ -559,7 +582,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
         return None;
     }
     let structure = effect.build(ctx, &p, variant);
-    let fitted = fit(&structure, train, &ctx.scales, FINAL_PASSES)?;
+    let fitted = ctx.fit(&structure, train, FINAL_PASSES)?;
     let params = effect.describe(ctx, &fitted);
     Some(EffectFit {
         effect,
@@ -638,12 +661,12 @@ pub fn confirm_resonance(resonance: &mut EffectFit, recalibrated: &Fitted, ctx: 
 pub fn fit_flexible(ctx: &Context, train: &Record) -> Option<Fitted> {
     let mut s = ctx.base.clone();
     s.feedback = Some((Feedback::Polynomial, 1));
-    fit(&s, train, &ctx.scales, FINAL_PASSES)
+    ctx.fit(&s, train, FINAL_PASSES)
 }
 
 /// The nominal's own structure refitted (with a constant term): what recalibration alone gives.
 pub fn fit_recalibrated(ctx: &Context, train: &Record) -> Option<Fitted> {
-    fit(&ctx.base, train, &ctx.scales, FINAL_PASSES)
+    ctx.fit(&ctx.base, train, FINAL_PASSES)
 }
 
 #[cfg(test)]

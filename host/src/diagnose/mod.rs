@@ -238,7 +238,8 @@ pub fn diagnose(
             (hold.y.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt(),
         )
     };
-    let ctx = Context::new(nominal_model.structure.clone(), train, scales);
+    let ctx =
+        Context::new(nominal_model.structure.clone(), train, scales).starting_from(&nominal_model);
     let nominal_bic = bic(nominal_train_rms, train.len(), nominal_model.theta.len());
 
     // The candidates are independent: one worker per core, effects dealt out in turn.

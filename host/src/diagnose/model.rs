@@ -518,16 +518,20 @@ impl Structure {
         }
     }
 
-    /// Least squares of `rec.y` on its regressors; with `prefilter` = A(q⁻¹) (leading 1) every
-    /// signal is first filtered by 1/A (a Steiglitz–McBride pass towards the output-error fit).
-    /// With `simulated`, the output lags and features come from that free run instead (a
-    /// pseudo-linear regression pass).
+    /// Least squares of `target` (the measured output, or a Gauss–Newton target) on the
+    /// regressors of `rec`; with `prefilter` = A(q⁻¹) (leading 1) every signal is first filtered
+    /// by 1/A (a Steiglitz–McBride pass towards the output-error fit). With `simulated`, the
+    /// output lags and features come from that free run instead (a pseudo-linear regression
+    /// pass; with both, the regressors are the output-error gradient). Rows before `from` are
+    /// left out.
     fn least_squares(
         &self,
         rec: &Record,
         s: &Scales,
+        target: &[f64],
         prefilter: Option<&[f64]>,
         simulated: Option<&[f64]>,
+        from: usize,
     ) -> Option<LsFit> {
         let mut sig = self.signals(rec, s);
         let n = rec.len();
@@ -536,7 +540,7 @@ impl Structure {
         for k in 0..n {
             feats.push(source[k], source[k.saturating_sub(1)], sig.v[k], s);
         }
-        let mut target = rec.y.clone();
+        let mut target = target.to_vec();
         let mut lags = source.to_vec();
         if let Some(a) = prefilter {
             inverse_filter(a, &mut target, 1);
@@ -555,11 +559,9 @@ impl Structure {
         }
         let history = &lags;
         let p = self.n_coefficients();
-        let mut xtx = DMatrix::<f64>::zeros(p, p);
-        let mut xty = DVector::<f64>::zeros(p);
         let mut row = Vec::with_capacity(p);
         // Samples at the clip are explained by the clip, not by the dynamics.
-        let used: Vec<usize> = (self.start()..n)
+        let used: Vec<usize> = (self.start().max(from)..n)
             .filter(|&k| match self.output {
                 OutputMap::Clip { lo, hi } => {
                     let margin = 1e-3 * (hi - lo).abs();
@@ -569,54 +571,98 @@ impl Structure {
             })
             .collect();
         let rows = used.len();
-        for &k in &used {
-            self.row(k, history, &sig, &feats, &mut row);
-            for i in 0..p {
-                let ri = row[i];
-                xty[i] += ri * target[k];
-                for j in 0..=i {
-                    xtx[(i, j)] += ri * row[j];
-                }
-            }
-        }
         if rows <= p {
             return None;
         }
-        for i in 0..p {
-            for j in 0..i {
-                xtx[(j, i)] = xtx[(i, j)];
-            }
-        }
-        // Column scaling and a tiny ridge keep the solve well conditioned across units.
-        let d: Vec<f64> = (0..p).map(|i| xtx[(i, i)].sqrt().max(1e-300)).collect();
-        let mut a = xtx.clone();
-        for i in 0..p {
-            for j in 0..p {
-                a[(i, j)] /= d[i] * d[j];
-            }
-            a[(i, i)] += 1e-10;
-        }
-        let b = DVector::from_iterator(p, (0..p).map(|i| xty[i] / d[i]));
-        let chol = a.cholesky()?;
-        let z = chol.solve(&b);
-        let theta: Vec<f64> = (0..p).map(|i| z[i] / d[i]).collect();
-        if theta.iter().any(|t| !t.is_finite()) {
-            return None;
-        }
-        // Residual variance: yᵀy − θᵀXᵀy over the rows used.
-        let mut rss = 0.0;
-        for &k in &used {
+        let mut x = DMatrix::<f64>::zeros(rows, p);
+        let t = DVector::from_iterator(rows, used.iter().map(|&k| target[k]));
+        for (r, &k) in used.iter().enumerate() {
             self.row(k, history, &sig, &feats, &mut row);
-            let e = target[k] - row.iter().zip(&theta).map(|(r, t)| r * t).sum::<f64>();
-            rss += e * e;
+            for (i, v) in row.iter().enumerate() {
+                x[(r, i)] = *v;
+            }
         }
+        let (theta, cov_diag, rss) = solve_scaled(x, &t)?;
         let sigma2 = rss / (rows - p) as f64;
-        let inv = chol.inverse();
-        let std = (0..p)
-            .map(|i| (sigma2 * inv[(i, i)]).max(0.0).sqrt() / d[i])
-            .collect();
+        let std = cov_diag.iter().map(|c| (sigma2 * c).sqrt()).collect();
         Some(LsFit { theta, std })
     }
+
+    /// One Gauss–Newton step on the free-run (output-error) criterion from `theta`, whose free
+    /// run over `rec` is `simulated`: the gradient of the free run is its regressors filtered by
+    /// 1/A (A the denominator of `theta`; the features' own dependence on the run is left out),
+    /// and the step's target `e + J·θ` is passed as `A·e + ŷ` through the same filter. Returns
+    /// the full step's coefficients and their output-error standard deviations.
+    fn gauss_newton(
+        &self,
+        rec: &Record,
+        s: &Scales,
+        theta: &[f64],
+        simulated: &[f64],
+    ) -> Option<LsFit> {
+        let a = denominator(&theta[..self.na]);
+        let e: Vec<f64> = rec.y.iter().zip(simulated).map(|(y, m)| y - m).collect();
+        let target: Vec<f64> = (0..e.len())
+            .map(|k| {
+                let lagged: f64 = (1..a.len().min(k + 1)).map(|i| a[i] * e[k - i]).sum();
+                e[k] + lagged + simulated[k]
+            })
+            .collect();
+        self.least_squares(
+            rec,
+            s,
+            &target,
+            Some(&a),
+            Some(simulated),
+            burn_in(rec.len()),
+        )
+    }
+}
+
+/// Singular values of the column-scaled regressors below this share of the largest are dropped
+/// (directions the data do not determine are left at zero instead of fitted to rounding).
+const RELATIVE_RANK_TOLERANCE: f64 = 1e-11;
+
+/// Least squares `x·θ ≈ t` by QR of the column-scaled `x` and an SVD of its triangle (the
+/// regressors of a finely sampled record are nearly collinear: the normal equations would square
+/// their condition). Returns θ, the diagonal of (XᵀX)⁺ and the residual sum of squares.
+fn solve_scaled(mut x: DMatrix<f64>, t: &DVector<f64>) -> Option<(Vec<f64>, Vec<f64>, f64)> {
+    let p = x.ncols();
+    let d: Vec<f64> = (0..p).map(|i| x.column(i).norm().max(1e-300)).collect();
+    for (i, di) in d.iter().enumerate() {
+        x.column_mut(i).unscale_mut(*di);
+    }
+    let qr = x.clone().qr();
+    let mut qt = t.clone();
+    qr.q_tr_mul(&mut qt);
+    let svd = qr.r().svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let largest = svd.singular_values.max();
+    let rhs = u.transpose() * qt.rows(0, p);
+    let mut z = DVector::<f64>::zeros(p);
+    let mut cov = vec![0.0; p];
+    for (j, &sv) in svd.singular_values.iter().enumerate() {
+        if sv <= RELATIVE_RANK_TOLERANCE * largest {
+            continue;
+        }
+        let vj = v_t.row(j).transpose();
+        z += &vj * (rhs[j] / sv);
+        for (c, vij) in cov.iter_mut().zip(vj.iter()) {
+            *c += vij * vij / (sv * sv);
+        }
+    }
+    let rss = (t - &x * &z).norm_squared();
+    let theta: Vec<f64> = z.iter().zip(&d).map(|(z, d)| z / d).collect();
+    if theta.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let cov = cov.iter().zip(&d).map(|(c, d)| c / (d * d)).collect();
+    Some((theta, cov, rss))
+}
+
+/// A(q⁻¹) = 1 − Σ aᵢ q⁻ⁱ of the output recursion `ŷ_k = Σ aᵢ ŷ_{k−i} + …` (leading 1).
+fn denominator(a: &[f64]) -> Vec<f64> {
+    std::iter::once(1.0).chain(a.iter().map(|t| -t)).collect()
 }
 
 /// Largest |ŷ − ȳ| a free run may reach, in training standard deviations, before it counts as
@@ -624,19 +670,19 @@ impl Structure {
 const DIVERGED_SCALES: f64 = 1e3;
 
 impl Model {
-    /// Free-run simulation over `rec` (the first samples take the measured output as initial
-    /// condition). `None` when the run diverges.
+    /// Free-run simulation over `rec` (the first samples, the initial condition, are the
+    /// straight line that fits the measured output there). `None` when the run diverges.
     pub fn simulate(&self, rec: &Record) -> Option<Vec<f64>> {
         let st = &self.structure;
         let s = &self.scales;
         let sig = st.signals(rec, s);
         let n = rec.len();
         let start = st.start().min(n);
-        let mut y = Vec::with_capacity(n);
+        let mut y = initial_condition(&rec.y[..start]);
+        y.reserve(n - start);
         let mut feats = FeatureTrack::new(st, n);
         for k in 0..start {
-            y.push(rec.y[k]);
-            feats.push(rec.y[k], rec.y[k.saturating_sub(1)], sig.v[k], s);
+            feats.push(y[k], y[k.saturating_sub(1)], sig.v[k], s);
         }
         let mut row = Vec::with_capacity(self.theta.len());
         let limit = DIVERGED_SCALES * s.y_scale;
@@ -660,11 +706,47 @@ impl Model {
         Some(y)
     }
 
-    /// Free-run RMS error over `rec` (∞ when the run diverges).
+    /// Free-run RMS error over `rec` once the initial condition's transient is over (after
+    /// [`burn_in`] samples; ∞ when the run diverges).
     pub fn rms_error(&self, rec: &Record) -> f64 {
         self.simulate(rec)
-            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &rec.y))
+            .map_or(f64::INFINITY, |sim| settled_rms(&sim, &rec.y))
     }
+}
+
+/// The straight line that fits `y` (least squares), at its samples: the free run's initial
+/// condition. Beyond two lags the measured samples themselves would not do: their rounding and
+/// noise, differenced by the model's recursion, start a finely sampled model with a large
+/// spurious transient (a smooth initial condition is off by the motion's curvature only).
+fn initial_condition(y: &[f64]) -> Vec<f64> {
+    let n = y.len();
+    if n <= 2 {
+        return y.to_vec();
+    }
+    let tm = (n - 1) as f64 / 2.0;
+    let ym = y.iter().sum::<f64>() / n as f64;
+    let (sxy, sxx) = y.iter().enumerate().fold((0.0, 0.0), |(a, b), (k, v)| {
+        let t = k as f64 - tm;
+        (a + t * (v - ym), b + t * t)
+    });
+    let slope = sxy / sxx;
+    (0..n).map(|k| ym + slope * (k as f64 - tm)).collect()
+}
+
+/// Share of a record at its start whose free-run error a fit does not count: the transient of
+/// an initial condition read from a few noisy samples, which would otherwise favour dynamics
+/// that hide it over the machine's own.
+const BURN_IN_FRACTION: f64 = 0.05;
+
+/// Samples at the start of a record of `n` whose free-run error a fit does not count.
+pub fn burn_in(n: usize) -> usize {
+    (BURN_IN_FRACTION * n as f64) as usize
+}
+
+/// RMS of a − b after the first [`burn_in`] samples.
+fn settled_rms(a: &[f64], b: &[f64]) -> f64 {
+    let from = burn_in(a.len().min(b.len()));
+    rms_diff(&a[from..], &b[from..])
 }
 
 /// RMS of a − b.
@@ -680,7 +762,7 @@ pub struct Fitted {
     pub model: Model,
     /// Coefficient standard deviations.
     pub std: Vec<f64>,
-    /// Free-run RMS error on the training part.
+    /// Free-run RMS error on the training part (after its [`burn_in`]).
     pub train_rms: f64,
 }
 
@@ -696,7 +778,21 @@ pub fn fit(
     scales: &Scales,
     passes: usize,
 ) -> Option<Fitted> {
-    let ls = structure.least_squares(train, scales, None, None)?;
+    fit_from(structure, train, scales, passes, None)
+}
+
+/// [`fit`], its first Steiglitz–McBride pass filtered by the poles `start` (output recursion
+/// coefficients `a_i`, e.g. a nominal's) instead of the equation-error fit's: the equation-error
+/// fit of finely sampled, lightly damped dynamics read through a coarse sensor is far from the
+/// output-error one, and the passes from it may not get there.
+pub fn fit_from(
+    structure: &Structure,
+    train: &Record,
+    scales: &Scales,
+    passes: usize,
+    start: Option<&[f64]>,
+) -> Option<Fitted> {
+    let ls = structure.least_squares(train, scales, &train.y, None, None, 0)?;
     let mut best = Fitted {
         model: Model {
             structure: structure.clone(),
@@ -711,14 +807,15 @@ pub fn fit(
     // pseudo-linear step (regressors from the last free run); the best model seen is kept.
     let mut theta = best.model.theta.clone();
     let mut sim = best.model.simulate(train);
-    for _ in 0..passes {
-        let a: Vec<f64> = std::iter::once(1.0)
-            .chain(theta[..structure.na].iter().map(|t| -t))
-            .collect();
+    for pass in 0..passes {
+        let a = match start {
+            Some(poles) if pass == 0 => denominator(poles),
+            _ => denominator(&theta[..structure.na]),
+        };
         let steps = [
-            structure.least_squares(train, scales, Some(&a), None),
+            structure.least_squares(train, scales, &train.y, Some(&a), None, 0),
             sim.as_deref()
-                .and_then(|h| structure.least_squares(train, scales, None, Some(h))),
+                .and_then(|h| structure.least_squares(train, scales, &train.y, None, Some(h), 0)),
         ];
         let mut pass_best: Option<(Fitted, Option<Vec<f64>>)> = None;
         for ls in steps.into_iter().flatten() {
@@ -730,7 +827,7 @@ pub fn fit(
             let run = model.simulate(train);
             let train_rms = run
                 .as_ref()
-                .map_or(f64::INFINITY, |r| rms_diff(r, &train.y));
+                .map_or(f64::INFINITY, |r| settled_rms(r, &train.y));
             if pass_best.as_ref().is_none_or(|b| train_rms < b.0.train_rms) {
                 let fitted = Fitted {
                     model,
@@ -749,5 +846,68 @@ pub fn fit(
             best = fitted;
         }
     }
+    refine_output_error(&mut best, train, gauss_newton_steps(passes));
     Some(best)
+}
+
+/// Gauss–Newton steps after the passes of a fit: the passes land near the output-error optimum,
+/// these reach it (lightly damped, finely sampled dynamics and a noisy or coarse reading leave
+/// the passes short of it).
+const fn gauss_newton_steps(passes: usize) -> usize {
+    2 * passes
+}
+
+/// Step halvings tried before a Gauss–Newton step counts as failed.
+const STEP_HALVINGS: usize = 4;
+
+/// Relative free-run error gain below which the Gauss–Newton iteration stops.
+const GAUSS_NEWTON_TOLERANCE: f64 = 1e-4;
+
+/// Up to `steps` damped Gauss–Newton steps on the free-run training error of `best` (each full
+/// step halved until the error falls); `best` keeps the lowest error reached.
+fn refine_output_error(best: &mut Fitted, train: &Record, steps: usize) {
+    let structure = best.model.structure.clone();
+    let scales = best.model.scales;
+    for _ in 0..steps {
+        let Some(run) = best.model.simulate(train) else {
+            return;
+        };
+        let Some(ls) = structure.gauss_newton(train, &scales, &best.model.theta, &run) else {
+            return;
+        };
+        let mut step = 1.0;
+        let mut accepted = None;
+        for _ in 0..=STEP_HALVINGS {
+            let theta: Vec<f64> = best
+                .model
+                .theta
+                .iter()
+                .zip(&ls.theta)
+                .map(|(t, g)| t + step * (g - t))
+                .collect();
+            let model = Model {
+                structure: structure.clone(),
+                theta,
+                scales,
+            };
+            let rms = model.rms_error(train);
+            if rms < best.train_rms {
+                accepted = Some((model, rms));
+                break;
+            }
+            step *= 0.5;
+        }
+        let Some((model, rms)) = accepted else {
+            return;
+        };
+        let gain = 1.0 - rms / best.train_rms;
+        *best = Fitted {
+            model,
+            std: ls.std.clone(),
+            train_rms: rms,
+        };
+        if gain < GAUSS_NEWTON_TOLERANCE {
+            return;
+        }
+    }
 }

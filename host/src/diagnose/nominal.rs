@@ -264,6 +264,10 @@ pub fn tf_model(tf: &DiscreteTf, scales: &Scales) -> Model {
     }
 }
 
+/// Refinement passes of the `linear` nominal's fits (more than an augmentation's: they start
+/// from the equation-error fit alone, with no nominal's poles to start from).
+const NOMINAL_PASSES: usize = 4 * REFINE_PASSES;
+
 /// Highest order the `linear` nominal tries.
 pub const MAX_LINEAR_ORDER: usize = 6;
 
@@ -282,7 +286,7 @@ pub fn fit_linear(train: &Record, scales: &Scales) -> Result<(Model, usize), Nom
     let scores: Vec<(usize, f64)> = (1..=MAX_LINEAR_ORDER)
         .map(|n| {
             let s = Structure::linear(n, n, 1);
-            let v = fit(&s, &est, scales, REFINE_PASSES)
+            let v = fit(&s, &est, scales, NOMINAL_PASSES)
                 .map_or(f64::INFINITY, |f| f.model.rms_error(&val));
             (n, v)
         })
@@ -308,7 +312,7 @@ pub fn fit_linear_of_order(
         &Structure::linear(order, order, 1),
         train,
         scales,
-        REFINE_PASSES,
+        NOMINAL_PASSES,
     )
     .filter(|f| f.train_rms.is_finite())
     .map(|f| f.model)
