@@ -47,3 +47,29 @@ fn reduced_suite_names_the_clear_cut_effects_and_accounts_for_every_case() {
     assert!(confusion_table(&s).contains("delay"));
     assert!(summary_lines(&s).contains("top-1 accuracy"));
 }
+
+/// The ship (order 4, lightly damped, sampled at 100 Hz, pitch read to 0.01°): a nominal
+/// identified on one clean run reproduces another clean run to the sensor's resolution, so the
+/// clean cases are `none` — the free run starts from a smooth initial condition and the fit
+/// reaches the output-error optimum.
+#[test]
+fn clean_ship_runs_are_at_the_sensor_resolution() {
+    use plantlab_host::diagnose::suite::diagnose_case;
+    let clean: Vec<usize> = cases(SuiteSize::Full)
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.plant == "ship" && c.truth == "none")
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(clean.len(), 6);
+    let step_rms = 0.01f64.to_radians() / 12f64.sqrt();
+    for i in clean {
+        let (_, _, d, _) = diagnose_case(SuiteSize::Full, i).expect("case runs");
+        assert!(
+            d.gap.rms < 1.5 * step_rms,
+            "case {i}: nominal gap {} rad against the reading's {step_rms} rad",
+            d.gap.rms
+        );
+        assert_eq!(d.verdict.effect, "none", "case {i}: {:#?}", d.verdict);
+    }
+}

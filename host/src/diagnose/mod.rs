@@ -158,6 +158,9 @@ pub const NOISE_FLOOR_REDUCTION: f64 = 0.10;
 /// How far above the white-noise bound the residual's largest autocorrelation (lags 1–20) may
 /// be for the gap to count as noise (the largest of 20 is above 1.96/√N most of the time).
 const WHITE_MARGIN: f64 = 3.0;
+/// How far above a quantizing sensor's rounding error (step/√12 RMS) the nominal's held-out
+/// error may be for the gap to count as noise.
+const RESOLUTION_MARGIN: f64 = 1.5;
 /// Remaining gap a named effect must leave below the recalibrated one to beat recalibration.
 const BEYOND_RECALIBRATION: f64 = 0.8;
 /// Share of the flexible model's reduction a named effect must reach not to be `unknown`.
@@ -314,8 +317,14 @@ pub fn diagnose(
     }
     rank(&mut scored);
     let residual_tests = location_before.tests();
-    let white =
-        residual_tests.whiteness_max_autocorrelation <= WHITE_MARGIN * residual_tests.white_bound;
+    // A coarse sensor's rounding error is not white (it is constant over a hold) but it is the
+    // floor all the same: the nominal's error within the reading's resolution counts as noise.
+    let within_resolution = ctx
+        .y_lattice
+        .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt());
+    let white = within_resolution
+        || residual_tests.whiteness_max_autocorrelation
+            <= WHITE_MARGIN * residual_tests.white_bound;
     let verdict = decide(
         &mut scored,
         before,
@@ -412,7 +421,10 @@ fn decide(
     }
     if top_any < NOISE_FLOOR_REDUCTION {
         let (effect, why) = if white {
-            ("none", "the nominal is at the noise floor")
+            (
+                "none",
+                "the nominal is at the noise floor (a white residual, or within the reading's resolution)",
+            )
         } else {
             (
                 "unknown",
