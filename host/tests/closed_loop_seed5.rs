@@ -110,15 +110,16 @@ fn rms_error(periods: &[[f64; 3]], from: usize) -> f64 {
 #[test]
 fn prandtl_ishlinskii_inverse_feedforward_tracks_far_better_than_the_loop_alone() {
     // 10 s runs, judged on the last 6 s.
+    let io = io();
     let inverse = ControllerConfig::PrandtlIshlinskii(PrandtlIshlinskiiParams {
-        io: io(),
+        io,
         kp_v_per_m: 0.0,
         ki_v_per_m_s: KI_V_PER_M_S,
         model: identified_model(),
     });
     let with_inverse = rms_error(&closed_loop(&inverse, 10_000), 4_000);
     let integral = ControllerConfig::Pid(PidParams {
-        io: io(),
+        io,
         kp: 0.0,
         ki_per_s: KI_V_PER_M_S,
         kd_s: 0.0,
@@ -164,7 +165,8 @@ fn mlp_law_runs_the_host_trained_inverse_network_on_the_actuator() {
         &ProgressBar::hidden(),
     )
     .unwrap();
-    let params = fit.network.to_mlp_params(io()).unwrap();
+    let io = io();
+    let params = fit.network.to_mlp_params(io).unwrap();
     let periods = closed_loop(&ControllerConfig::Mlp(params), 3_000);
     let r: Vec<f64> = periods.iter().map(|p| p[0]).collect();
     let drive: Vec<f64> = periods.iter().map(|p| p[2]).collect();
@@ -172,7 +174,7 @@ fn mlp_law_runs_the_host_trained_inverse_network_on_the_actuator() {
     // its DAC count (2.7 mV) and its f32 arithmetic.
     let r_before: Vec<f64> = std::iter::once(r[0]).chain(r.iter().copied()).collect();
     let host = fit.network.simulate(&r, &r_before[..r.len()], 0.0);
-    let (lo, hi) = (io().u_min as f64, io().u_max as f64);
+    let (lo, hi) = (io.u_min as f64, io.u_max as f64);
     let worst = host
         .iter()
         .zip(&drive)

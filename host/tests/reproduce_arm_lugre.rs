@@ -5,17 +5,12 @@
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::identify::lugre::{LuGre, Optimiser};
 use plantlab_host::reproduce::arm_lugre::{self, TaskLaw};
-use plantlab_host::reproduce::{reproduce_with, Length, Seed, StudyOptions};
+use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions};
 
 #[test]
 fn shortened_study_gives_the_seed_ranking_and_writes_the_report() {
     let out = std::env::temp_dir().join(format!("plantlab-repro-arm-{}", std::process::id()));
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::InProcess,
-        out: out.clone(),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(FirmwareChoice::InProcess, out.clone(), 1);
     let (summary, outcome) =
         reproduce_with(Seed::ArmLugre, opts, |_| {}, arm_lugre::run_study).unwrap();
 

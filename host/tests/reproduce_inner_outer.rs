@@ -5,17 +5,12 @@
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::identify::transfer_function::TransferFunction;
 use plantlab_host::reproduce::inner_outer::{self, NUMBERS_FILE};
-use plantlab_host::reproduce::{reproduce_with, Length, Seed, StudyOptions};
+use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions};
 
 #[test]
 fn shortened_study_gives_the_seed_result_and_writes_the_report() {
     let out = std::env::temp_dir().join(format!("plantlab-repro-io-{}", std::process::id()));
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::InProcess,
-        out: out.clone(),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(FirmwareChoice::InProcess, out.clone(), 1);
     let (summary, numbers) =
         reproduce_with(Seed::InnerOuter, opts, |_| {}, inner_outer::run_study).unwrap();
     let [pendulum, rotor] = &numbers.rigs[..] else {

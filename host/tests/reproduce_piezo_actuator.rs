@@ -5,17 +5,12 @@
 
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::piezo_actuator::{self, PAPER_A0_PER_S2};
-use plantlab_host::reproduce::{Length, StudyOptions};
+use plantlab_host::reproduce::StudyOptions;
 
 #[test]
 fn shortened_study_gives_the_papers_shape() {
     let out = std::env::temp_dir().join(format!("plantlab-s5-{}", std::process::id()));
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::InProcess,
-        out: out.clone(),
-        length: Length::Short,
-        seed: 5,
-    };
+    let opts = StudyOptions::short(FirmwareChoice::InProcess, out.clone(), 5);
     let (summary, f) = piezo_actuator::run(opts, |_| {}).unwrap();
 
     // G(s): the mechanism's mode within 8 % of the seed's ωn, lightly damped as the seed's.

@@ -5,7 +5,7 @@
 use plantlab_hil::plant::PlantSpec;
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::piezo_stage::{self, Control, Trajectory};
-use plantlab_host::reproduce::{self, Length, Seed, StudyOptions};
+use plantlab_host::reproduce::{self, Seed, StudyOptions};
 use plantlab_shared::ControllerConfig;
 
 #[test]
@@ -14,12 +14,7 @@ fn shortened_study_shows_feedforward_plus_pi_beating_feedforward_alone() {
         "plantlab-reproduce-piezo-stage-{}",
         std::process::id()
     ));
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::InProcess,
-        out: out.clone(),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(FirmwareChoice::InProcess, out.clone(), 1);
     let summary = reproduce::reproduce(Seed::PiezoStage, opts, |_| {}).unwrap();
     let f = piezo_stage::read_findings(&out).unwrap();
 

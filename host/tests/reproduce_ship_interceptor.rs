@@ -6,15 +6,14 @@ mod common;
 
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::ship_interceptor::{self, ShipResults};
-use plantlab_host::reproduce::{reproduce_with, Length, Seed, StudyOptions, StudySummary};
+use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions, StudySummary};
 
 fn short_study(name: &str) -> (StudySummary, ShipResults) {
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::InProcess,
-        out: common::scratch("reproduce-ship", name),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(
+        FirmwareChoice::InProcess,
+        common::scratch("reproduce-ship", name),
+        1,
+    );
     reproduce_with(
         Seed::ShipInterceptor,
         opts,

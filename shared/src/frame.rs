@@ -417,12 +417,12 @@ impl Frame {
     /// The explicit tag byte of this frame's kind.
     pub fn tag(&self) -> u8 {
         match self {
-            Frame::Hello(_) => TAG_HELLO,
-            Frame::Configure(_) => TAG_CONFIGURE,
-            Frame::Sensor(_) => TAG_SENSOR,
-            Frame::Actuate(_) => TAG_ACTUATE,
-            Frame::Status(_) => TAG_STATUS,
-            Frame::Error(_) => TAG_ERROR,
+            Frame::Hello(_) => Hello::TAG,
+            Frame::Configure(_) => Configure::TAG,
+            Frame::Sensor(_) => Sensor::TAG,
+            Frame::Actuate(_) => Actuate::TAG,
+            Frame::Status(_) => Status::TAG,
+            Frame::Error(_) => ErrorReport::TAG,
         }
     }
 

@@ -4,16 +4,11 @@
 
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::arm_lugre::{self, Seed2Outcome, TaskLaw};
-use plantlab_host::reproduce::{reproduce_with, Length, Seed, StudyOptions};
+use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions};
 
 fn study(firmware: FirmwareChoice, name: &str) -> Seed2Outcome {
     let out = std::env::temp_dir().join(format!("plantlab-{name}-{}", std::process::id()));
-    let opts = StudyOptions {
-        firmware,
-        out: out.clone(),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(firmware, out.clone(), 1);
     let (summary, outcome) =
         reproduce_with(Seed::ArmLugre, opts, |_| {}, arm_lugre::run_study).unwrap();
     assert!(summary.report.is_file());

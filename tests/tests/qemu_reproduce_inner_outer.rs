@@ -4,16 +4,11 @@
 
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::inner_outer::{self, InnerOuterNumbers};
-use plantlab_host::reproduce::{reproduce_with, Length, Seed, StudyOptions};
+use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions};
 
 fn study(firmware: FirmwareChoice, name: &str) -> InnerOuterNumbers {
     let out = std::env::temp_dir().join(format!("plantlab-{name}-{}", std::process::id()));
-    let opts = StudyOptions {
-        firmware,
-        out: out.clone(),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(firmware, out.clone(), 1);
     let (summary, numbers) =
         reproduce_with(Seed::InnerOuter, opts, |_| {}, inner_outer::run_study).unwrap();
     assert!(summary.report.is_file());

@@ -4,18 +4,13 @@
 
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::piezo_actuator;
-use plantlab_host::reproduce::{Length, StudyOptions};
+use plantlab_host::reproduce::StudyOptions;
 
 #[test]
 #[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
 fn shortened_study_under_qemu_gives_the_papers_shape() {
     let out = std::env::temp_dir().join(format!("plantlab-s5-qemu-{}", std::process::id()));
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::Qemu { elf: None },
-        out: out.clone(),
-        length: Length::Short,
-        seed: 5,
-    };
+    let opts = StudyOptions::short(FirmwareChoice::Qemu { elf: None }, out.clone(), 5);
     let (summary, f) = piezo_actuator::run(opts, |_| {}).unwrap();
     let row = |name: &str| {
         f.tracking

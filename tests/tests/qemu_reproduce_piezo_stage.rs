@@ -4,7 +4,7 @@
 
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::piezo_stage;
-use plantlab_host::reproduce::{self, Length, Seed, StudyOptions};
+use plantlab_host::reproduce::{self, Seed, StudyOptions};
 
 #[test]
 #[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
@@ -13,12 +13,7 @@ fn shortened_study_on_qemu_shows_feedforward_plus_pi_beating_feedforward_alone()
         "plantlab-qemu-reproduce-piezo-stage-{}",
         std::process::id()
     ));
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::Qemu { elf: None },
-        out: out.clone(),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(FirmwareChoice::Qemu { elf: None }, out.clone(), 1);
     let summary = reproduce::reproduce(Seed::PiezoStage, opts, |_| {}).unwrap();
     let findings = piezo_stage::read_findings(&out).unwrap();
     let failures = findings.paper_result_failures();

@@ -3,17 +3,16 @@
 
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::reproduce::ship_interceptor;
-use plantlab_host::reproduce::{reproduce_with, Length, Seed, StudyOptions};
+use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions};
 
 #[test]
 #[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
 fn qemu_short_ship_study_keeps_the_seeds_results() {
-    let opts = StudyOptions {
-        firmware: FirmwareChoice::Qemu { elf: None },
-        out: std::env::temp_dir().join(format!("plantlab-qemu-ship-{}", std::process::id())),
-        length: Length::Short,
-        seed: 1,
-    };
+    let opts = StudyOptions::short(
+        FirmwareChoice::Qemu { elf: None },
+        std::env::temp_dir().join(format!("plantlab-qemu-ship-{}", std::process::id())),
+        1,
+    );
     let (summary, r) = reproduce_with(
         Seed::ShipInterceptor,
         opts,

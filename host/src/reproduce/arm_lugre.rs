@@ -1044,22 +1044,20 @@ fn sim_to_real(study: &mut Study, session: &mut Session, firmware: &str) -> anyh
         kd_s: 0.3,
         derivative_filter_s: 2e-3,
     });
-    let opts = RunOptions {
-        dt_s: DT_S,
-        steps,
-        seed: study.opts.seed,
-        response_timeout: study.opts.firmware.response_timeout(),
-    };
     study.note("sim-to-real: joint-1 run on the \"real\" arm");
     let reference = |t: f64, r: &mut [f64]| {
         if let Some(r0) = r.first_mut() {
             *r0 = joint_reference(t);
         }
     };
-    let mut samples = Vec::with_capacity(steps);
-    let stats = session.run(&controller, plant.as_mut(), &reference, &opts, |s| {
-        samples.push(*s)
-    })?;
+    let (samples, stats) = study.hil_run(
+        session,
+        &controller,
+        plant.as_mut(),
+        &reference,
+        DT_S,
+        steps,
+    )?;
     let meta = RunMeta {
         plant: "arm".into(),
         case: "real_joint1_pid".into(),

@@ -25,7 +25,7 @@ use plantlab_hil::plant::multirotor::MultirotorParams;
 use plantlab_hil::plant::pendulum::PendulumParams;
 use plantlab_hil::plant::PlantSpec;
 use plantlab_hil::record::RunMeta;
-use plantlab_hil::runner::{RunOptions, Sample};
+use plantlab_hil::runner::Sample;
 use plantlab_hil::session::Session;
 use plantlab_shared::params::{CascadeOutput, CascadeParams, LoopIo, ThrustMap};
 use plantlab_shared::ControllerConfig;
@@ -604,19 +604,16 @@ impl Runner<'_> {
             effects_text,
         } = *bench;
         let mut plant = spec.build()?;
-        let opts = RunOptions {
-            dt_s: DT_S,
-            steps: (duration_s / DT_S).round() as usize,
-            seed: self.study.opts.seed,
-            response_timeout: self.study.opts.firmware.response_timeout(),
-        };
-        let mut samples = Vec::with_capacity(opts.steps);
         let controller = ControllerConfig::Cascade(*law);
-        let stats = self
-            .session
-            .run(&controller, &mut *plant, reference, &opts, |s| {
-                samples.push(*s)
-            })?;
+        let steps = (duration_s / DT_S).round() as usize;
+        let (samples, stats) = self.study.hil_run(
+            &mut self.session,
+            &controller,
+            &mut *plant,
+            reference,
+            DT_S,
+            steps,
+        )?;
         anyhow::ensure!(
             stats.timeouts == 0 && stats.failsafe_steps == 0,
             "{name}: the firmware did not answer every period ({})",

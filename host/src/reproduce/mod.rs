@@ -19,9 +19,12 @@ pub mod ship_interceptor;
 
 use crate::diagnose::{self, data::Record, Diagnosis, NominalSpec};
 use crate::plot::{write_svg, Panel};
+use plantlab_hil::plant::Plant;
 use plantlab_hil::record::{write_atomically, write_run_csv, RunMeta};
-use plantlab_hil::runner::{RunStats, Sample};
-use plantlab_hil::session::FirmwareChoice;
+use plantlab_hil::runner::{RunOptions, RunStats, Sample};
+use plantlab_hil::session::{FirmwareChoice, Session};
+use plantlab_hil::transport::LinkError;
+use plantlab_shared::ControllerConfig;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -106,6 +109,29 @@ pub struct StudyOptions {
     pub length: Length,
     /// Seed of the sensor noise and the stochastic searches.
     pub seed: u64,
+}
+
+impl StudyOptions {
+    /// The shortened study on `firmware`, written into `out`, with `seed`.
+    pub fn short(firmware: FirmwareChoice, out: PathBuf, seed: u64) -> Self {
+        Self {
+            firmware,
+            out,
+            length: Length::Short,
+            seed,
+        }
+    }
+
+    /// Lockstep options of a run of `steps` periods of `dt_s` (s) in this study: its seed and its
+    /// firmware's response timeout.
+    pub fn run_options(&self, dt_s: f64, steps: usize) -> RunOptions {
+        RunOptions {
+            dt_s,
+            steps,
+            seed: self.seed,
+            response_timeout: self.firmware.response_timeout(),
+        }
+    }
 }
 
 /// What a finished study gives back to the caller.
@@ -228,6 +254,23 @@ impl Study {
         write_svg(&path, title, panels)?;
         let _ = writeln!(self.markdown, "![{title}]({name})\n");
         Ok(())
+    }
+
+    /// Run `controller` over `session` on `plant` for `steps` periods of `dt_s` (s), following
+    /// `reference`: every period's sample, and the run's statistics.
+    pub fn hil_run(
+        &self,
+        session: &mut Session,
+        controller: &ControllerConfig,
+        plant: &mut dyn Plant,
+        reference: &dyn Fn(f64, &mut [f64]),
+        dt_s: f64,
+        steps: usize,
+    ) -> Result<(Vec<Sample>, RunStats), LinkError> {
+        let opts = self.opts.run_options(dt_s, steps);
+        let mut samples = Vec::with_capacity(steps);
+        let stats = session.run(controller, plant, reference, &opts, |s| samples.push(*s))?;
+        Ok((samples, stats))
     }
 
     /// Write one HIL run as CSV `name` (`nu` inputs, `ny` outputs), with this study's firmware

@@ -33,7 +33,7 @@ use plantlab_hil::effects::{CreepParams, Hysteresis};
 use plantlab_hil::plant::piezo_actuator::PiezoActuatorParams;
 use plantlab_hil::plant::{Plant, PlantSpec};
 use plantlab_hil::record::RunMeta;
-use plantlab_hil::runner::{RunOptions, RunStats, Sample};
+use plantlab_hil::runner::{RunStats, Sample};
 use plantlab_hil::sensor::SensorModel;
 use plantlab_hil::session::Session;
 use plantlab_shared::params::{FuzzyPidParams, LoopIo, PidParams};
@@ -311,8 +311,6 @@ impl Run {
 /// The firmware session and what every run shares.
 struct Bench {
     session: Session,
-    seed: u64,
-    response_timeout: std::time::Duration,
 }
 
 impl Bench {
@@ -334,18 +332,15 @@ impl Bench {
             feedforward,
             applied: Vec::with_capacity(feedforward.len()),
         };
-        let opts = RunOptions {
-            dt_s: DT_S,
-            steps: feedforward.len(),
-            seed: self.seed,
-            response_timeout: self.response_timeout,
-        };
-        let mut samples = Vec::with_capacity(opts.steps);
-        let stats = self
-            .session
-            .run(law, &mut path, &|t, r| r[0] = reference(t), &opts, |s| {
-                samples.push(*s)
-            })
+        let (mut samples, stats) = study
+            .hil_run(
+                &mut self.session,
+                law,
+                &mut path,
+                &|t, r| r[0] = reference(t),
+                DT_S,
+                feedforward.len(),
+            )
             .with_context(|| format!("run {name}"))?;
         for (s, &u) in samples.iter_mut().zip(&path.applied) {
             s.u[0] = u;
@@ -355,7 +350,7 @@ impl Bench {
             case: format!("{name} (u0: drive applied, feedforward + firmware drive)"),
             firmware: self.session.describe(),
             dt_s: DT_S,
-            seed: self.seed,
+            seed: study.opts.seed,
             effects: effects.into(),
             units: ("V".into(), "m".into()),
         };
@@ -400,8 +395,6 @@ fn figures(study: &mut Study) -> anyhow::Result<Figures> {
     );
     let mut bench = Bench {
         session: Session::open(&study.opts.firmware)?,
-        seed: study.opts.seed,
-        response_timeout: study.opts.firmware.response_timeout(),
     };
     study.note(&format!("firmware: {}", bench.session.describe()));
     let real = real_actuator();
@@ -667,16 +660,16 @@ fn hysteresis_models(
             Ga {
                 population: 40,
                 generations: 15,
-                seed: bench.seed,
+                seed: study.opts.seed,
                 ..Ga::default()
             }
         } else {
             Ga {
-                seed: bench.seed,
+                seed: study.opts.seed,
                 ..Ga::default()
             }
         },
-        seed: bench.seed,
+        seed: study.opts.seed,
     };
     let result = settings.run(&run.u(), &y_um)?;
     study.section("2. Hysteresis models (Table 5)");
@@ -1145,8 +1138,8 @@ fn sim_to_real(
     let periods = 2;
     let mut records = Vec::new();
     for (name, phase_seed) in [
-        ("sim_to_real_real", bench.seed),
-        ("sim_to_real_holdout", bench.seed + 1),
+        ("sim_to_real_real", study.opts.seed),
+        ("sim_to_real_holdout", study.opts.seed + 1),
     ] {
         let one = Multisine {
             period_samples: period,

@@ -35,7 +35,7 @@ use plantlab_hil::effects::{CreepParams, EffectKind, SensorNoise};
 use plantlab_hil::plant::piezo_stage::{PiezoStage, PiezoStageParams as StageModel};
 use plantlab_hil::plant::{Plant, PlantSpec};
 use plantlab_hil::record::RunMeta;
-use plantlab_hil::runner::{RunOptions, RunStats, Sample};
+use plantlab_hil::runner::{RunStats, Sample};
 use plantlab_hil::session::Session;
 use plantlab_shared::params::{
     BoucWenParams, PiezoAxisParams, PiezoStageParams, SEED1_AMPLIFICATION,
@@ -526,7 +526,8 @@ fn staircase_v(t: f64, levels: usize) -> f64 {
     STAIRCASE_V[((t / STAIR_HOLD_S) as usize).min(levels - 1)]
 }
 
-/// One HIL run through `session`.
+/// One HIL run through `session` for `duration_s`; every period must be answered, none in
+/// failsafe.
 fn hil_run(
     study: &Study,
     session: &mut Session,
@@ -536,14 +537,8 @@ fn hil_run(
     dt_s: f64,
     duration_s: f64,
 ) -> anyhow::Result<(Vec<Sample>, RunStats)> {
-    let run = RunOptions {
-        dt_s,
-        steps: (duration_s / dt_s).round() as usize,
-        seed: study.opts.seed,
-        response_timeout: study.opts.firmware.response_timeout(),
-    };
-    let mut samples = Vec::with_capacity(run.steps);
-    let stats = session.run(controller, plant, reference, &run, |s| samples.push(*s))?;
+    let steps = (duration_s / dt_s).round() as usize;
+    let (samples, stats) = study.hil_run(session, controller, plant, reference, dt_s, steps)?;
     anyhow::ensure!(
         stats.timeouts == 0 && stats.failsafe_steps == 0,
         "HIL run lost periods: {}",

@@ -32,7 +32,7 @@ use indicatif::ProgressBar;
 use plantlab_hil::plant::ship::ShipParams;
 use plantlab_hil::plant::{Plant, PlantSpec};
 use plantlab_hil::record::RunMeta;
-use plantlab_hil::runner::{RunOptions, RunStats, Sample};
+use plantlab_hil::runner::Sample;
 use plantlab_hil::sensor::SensorModel;
 use plantlab_hil::session::Session;
 use plantlab_shared::params::{LoopIo, PidParams, SecondOrderModel, SlidingModeParams};
@@ -196,16 +196,8 @@ impl Rig<'_> {
         reference: &dyn Fn(f64, &mut [f64]),
         steps: usize,
     ) -> anyhow::Result<Vec<Sample>> {
-        let opts = RunOptions {
-            dt_s: DT_S,
-            steps,
-            seed: study.opts.seed,
-            response_timeout: study.opts.firmware.response_timeout(),
-        };
-        let mut samples = Vec::with_capacity(steps);
-        let stats: RunStats = self
-            .session
-            .run(controller, plant, reference, &opts, |s| samples.push(*s))?;
+        let (samples, stats) =
+            study.hil_run(self.session, controller, plant, reference, DT_S, steps)?;
         anyhow::ensure!(
             stats.timeouts == 0,
             "{name}: the firmware missed {} of {} periods",
