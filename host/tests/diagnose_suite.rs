@@ -73,3 +73,35 @@ fn clean_ship_runs_are_at_the_sensor_resolution() {
         assert_eq!(d.verdict.effect, "none", "case {i}: {:#?}", d.verdict);
     }
 }
+
+/// Two effects at once: the stage with an input delay and an amplifier that saturates is
+/// diagnosed as the one with the other on top (the pair closes most of what either leaves),
+/// while a stage with one clear-cut effect gets no pair.
+#[test]
+fn a_delay_with_a_saturation_is_reported_as_a_pair_and_a_single_effect_is_not() {
+    use plantlab_host::diagnose::suite::{diagnose_case, Excitation};
+    let all = cases(SuiteSize::Full);
+    let find = |truth: &str, second: Option<&str>| {
+        all.iter()
+            .position(|c| {
+                c.plant == "piezo_stage"
+                    && c.excitation == Excitation::RandomSteps
+                    && c.truth == truth
+                    && c.second.as_deref() == second
+                    && (second.is_some() || c.level == 1)
+            })
+            .expect("case present")
+    };
+    let (_, _, d, _) = diagnose_case(SuiteSize::Full, find("delay", Some("saturation")))
+        .expect("pair case diagnosed");
+    let pair = d.pair.expect("a pair is reported");
+    let mut got = pair.effects.clone();
+    got.sort();
+    assert_eq!(got, ["delay", "saturation"], "verdict {:?}", d.verdict);
+    assert!(pair.reduction > d.verdict.reduction, "{pair:?}");
+    assert!(pair.gain_over_single >= 0.6, "{pair:?}");
+    let (_, _, d, _) =
+        diagnose_case(SuiteSize::Full, find("cubic_stiffness", None)).expect("single case");
+    assert_eq!(d.verdict.effect, "cubic_stiffness");
+    assert!(d.pair.is_none(), "{:?}", d.pair);
+}

@@ -593,6 +593,19 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
     })
 }
 
+/// Whether `effect` can be added on top of `ctx`'s base without taking a place the base already
+/// fills (its input map, its output map, its output-history feature), in every variant.
+pub fn composes(effect: Effect, ctx: &Context) -> bool {
+    let p = vec![0.5; effect.dims()];
+    let b = &ctx.base;
+    (0..effect.variants().len()).all(|v| {
+        let s = effect.build(ctx, &p, v);
+        (b.input == InputMap::Identity || s.input == b.input)
+            && (b.output == OutputMap::Identity || s.output == b.output)
+            && (b.feedback.is_none() || s.feedback == b.feedback)
+    })
+}
+
 /// Damping ratio below which a complex pole pair counts as a resonance.
 const RESONANCE_MAX_DAMPING: f64 = 0.3;
 

@@ -1,6 +1,7 @@
 //! Sim-to-real gap diagnosis: where the nominal's held-out error lies, which named effect explains
 //! it, and how far it shrinks once that effect is added — judged on held-out data, in free run.
 //!
+//! - [`calibration`]: the verdict's confidence mapped to the suite's observed hit rates.
 //! - [`data`]: records, checks, the train/held-out split.
 //! - [`nominal`]: the nominal (transfer-function TOML discretised exactly, or a fitted `linear`).
 //! - [`model`]: the model family, its least-squares fit and free-run simulation.
@@ -11,6 +12,7 @@
 //!
 //! [`diagnose`] is the library entry point (the CLI and a validation suite call it alike).
 
+pub mod calibration;
 pub mod data;
 pub mod effects;
 pub mod localise;
@@ -101,12 +103,34 @@ pub struct Candidate {
 pub struct Verdict {
     /// Contract effect name, or `none`, `parameter_mismatch`, `unknown`.
     pub effect: String,
-    /// Confidence (0–1).
+    /// Confidence (0–1): the hit rate the validation suite observed for verdicts of this kind
+    /// at this raw confidence ([`calibration::SUITE`]).
     pub confidence: f64,
+    /// The confidence before calibration (0–1: separation from the runner-up, share of the
+    /// flexible bound, distance from the noise floor).
+    pub raw_confidence: f64,
     /// Held-out gap reduction of the verdict's model (0 for `none` and `unknown`).
     pub reduction: f64,
     /// Why, in one sentence.
     pub reason: String,
+}
+
+/// A second effect on top of the verdict's, when the two together explain the held-out gap
+/// clearly better than the verdict's alone.
+#[derive(Debug, Clone, Serialize)]
+pub struct Pair {
+    /// The verdict's effect and the second one, contract names.
+    pub effects: [String; 2],
+    /// Where the second sits (input, output, …), empty when it has one place.
+    pub variant: String,
+    /// The second effect's physical parameters (`…_std`: one standard deviation).
+    pub params: BTreeMap<String, f64>,
+    /// Free-run held-out RMS of the nominal with both effects (unit of y).
+    pub holdout_rms_after: f64,
+    /// 1 − after/before on the held-out part, both effects.
+    pub reduction: f64,
+    /// Share of the verdict's remaining held-out gap the second effect closes.
+    pub gain_over_single: f64,
 }
 
 /// Reference points the verdict is measured against.
@@ -140,6 +164,8 @@ pub struct Diagnosis {
     pub bounds: Bounds,
     /// The answer.
     pub verdict: Verdict,
+    /// A second effect that matters beside the verdict's (both on at once), if any.
+    pub pair: Option<Pair>,
 }
 
 /// Everything the report needs besides the JSON: the signals.
@@ -170,6 +196,12 @@ const PARSIMONY_TOLERANCE: f64 = 0.02;
 /// Share of the simpler effect's remaining gap an extension of it (Stribeck of Coulomb,
 /// rate-dependent of rate-independent hysteresis) must close to be named instead.
 const EXTENSION_GAIN: f64 = 0.35;
+/// Share of the verdict's remaining held-out gap a second effect on top of it must close for
+/// the pair to be reported.
+const PAIR_GAIN: f64 = 0.6;
+/// Runners-up tried as the second effect of a pair.
+const PAIR_CANDIDATES: usize = ALL_EFFECTS.len();
+
 /// Effects that extend another: (extension, the effect it contains).
 const EXTENSIONS: [(&str, &str); 2] = [
     ("stribeck_friction", "coulomb_friction"),
@@ -325,7 +357,7 @@ pub fn diagnose(
     let white = within_resolution
         || residual_tests.whiteness_max_autocorrelation
             <= WHITE_MARGIN * residual_tests.white_bound;
-    let verdict = decide(
+    let mut verdict = decide(
         &mut scored,
         before,
         recal_rms,
@@ -333,12 +365,26 @@ pub fn diagnose(
         user_nominal,
         white,
     );
+    verdict.raw_confidence = verdict.confidence;
+    verdict.confidence = calibration::SUITE.confidence(&verdict.effect, verdict.raw_confidence);
     let chosen = scored
         .iter()
         .find(|(c, _)| c.effect == verdict.effect)
         .or(scored.first())
         .map(|(_, m)| m.clone())
         .unwrap_or_else(|| nominal_model.clone());
+    let pair = scored
+        .iter()
+        .find(|(c, _)| c.effect == verdict.effect)
+        .and_then(|(first, model)| {
+            let runners_up: Vec<effects::Effect> = scored
+                .iter()
+                .filter(|(c, _)| c.effect != first.effect && c.reduction > 0.0)
+                .filter_map(|(c, _)| ALL_EFFECTS.iter().copied().find(|e| e.name() == c.effect))
+                .take(PAIR_CANDIDATES)
+                .collect();
+            second_effect(first, model, &runners_up, &ctx, train, &hold_rms, before)
+        });
     let augmented = simulate_hold(&chosen).unwrap_or_else(|| nominal_hold.clone());
     let location = location_before.localise(&augmented);
     let diagnosis = Diagnosis {
@@ -358,6 +404,7 @@ pub fn diagnose(
             flexible_rms: flex_rms,
         },
         verdict,
+        pair,
     };
     let traces = Traces {
         holdout: parts.holdout,
@@ -365,6 +412,48 @@ pub fn diagnose(
         augmented,
     };
     Ok((diagnosis, traces))
+}
+
+/// The second effect of a pair: each of `runners_up` fitted on top of the verdict's model
+/// `first_model` (its structure kept, its coefficients a start), judged on held-out data; the
+/// best one that closes [`PAIR_GAIN`] of the verdict's remaining gap, if any. An effect that
+/// would take the place the first one already holds (two input maps, two output-history
+/// features) is no pair.
+fn second_effect(
+    first: &Candidate,
+    first_model: &Model,
+    runners_up: &[effects::Effect],
+    ctx: &Context,
+    train: &data::Record,
+    hold_rms: &dyn Fn(&Model) -> f64,
+    before: f64,
+) -> Option<Pair> {
+    let on_top = Context {
+        base: first_model.structure.clone(),
+        ..ctx.clone()
+    }
+    .starting_from(first_model);
+    runners_up
+        .iter()
+        .filter(|&&e| {
+            let nested = EXTENSIONS.iter().any(|&(x, y)| {
+                (x, y) == (e.name(), first.effect.as_str())
+                    || (y, x) == (e.name(), first.effect.as_str())
+            });
+            !nested && effects::composes(e, &on_top)
+        })
+        .filter_map(|&e| fit_effect(e, &on_top, train))
+        .map(|f| (hold_rms(&f.fitted.model), f))
+        .filter(|(after, _)| *after < (1.0 - PAIR_GAIN) * first.holdout_rms_after)
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(after, f)| Pair {
+            effects: [first.effect.clone(), f.effect.name().into()],
+            variant: f.variant,
+            params: f.params,
+            holdout_rms_after: after,
+            reduction: reduction(before, after),
+            gain_over_single: 1.0 - after / first.holdout_rms_after.max(1e-300),
+        })
 }
 
 /// Best first by held-out RMS; a simpler candidate within [`PARSIMONY_TOLERANCE`] of a more
@@ -434,6 +523,7 @@ fn decide(
         return Verdict {
             effect: effect.into(),
             confidence: (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
+            raw_confidence: 0.0,
             reduction: 0.0,
             reason: format!(
                 "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %): {why}",
@@ -446,6 +536,7 @@ fn decide(
         return Verdict {
             effect: "unknown".into(),
             confidence: 0.0,
+            raw_confidence: 0.0,
             reduction: 0.0,
             reason: "no candidate could be fitted".into(),
         };
@@ -458,6 +549,7 @@ fn decide(
             return Verdict {
                 effect: "parameter_mismatch".into(),
                 confidence: (recal_red / best_red.max(1e-12)).clamp(0.0, 1.0),
+                raw_confidence: 0.0,
                 reduction: recal_red,
                 reason: format!(
                     "recalibrating the nominal closes {:.1} % of the gap and {} adds too little beyond it",
@@ -471,6 +563,7 @@ fn decide(
         return Verdict {
             effect: "unknown".into(),
             confidence: (1.0 - best_red / flex_red).clamp(0.0, 1.0),
+            raw_confidence: 0.0,
             reduction: 0.0,
             reason: format!(
                 "a flexible model closes {:.1} % of the gap, the best named effect ({}) only {:.1} %",
@@ -483,6 +576,7 @@ fn decide(
     Verdict {
         effect: best.effect.clone(),
         confidence: best.confidence,
+        raw_confidence: 0.0,
         reduction: best.reduction,
         reason: format!(
             "{} closes {:.1} % of the held-out gap (runner-up {:.1} %, flexible bound {:.1} %)",

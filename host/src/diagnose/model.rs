@@ -619,6 +619,18 @@ impl Structure {
     }
 }
 
+/// Sweeps the SVD of a triangle may take before it counts as failed.
+const SVD_MAX_SWEEPS: usize = 1000;
+
+/// The SVD of `r`, or `None` when it has a non-finite entry or does not converge (nalgebra's
+/// unbounded iteration does not return on a NaN).
+fn bounded_svd(r: DMatrix<f64>) -> Option<nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>> {
+    if r.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    r.try_svd(true, true, f64::EPSILON, SVD_MAX_SWEEPS)
+}
+
 /// Singular values of the column-scaled regressors below this share of the largest are dropped
 /// (directions the data do not determine are left at zero instead of fitted to rounding).
 const RELATIVE_RANK_TOLERANCE: f64 = 1e-11;
@@ -635,7 +647,7 @@ fn solve_scaled(mut x: DMatrix<f64>, t: &DVector<f64>) -> Option<(Vec<f64>, Vec<
     let qr = x.clone().qr();
     let mut qt = t.clone();
     qr.q_tr_mul(&mut qt);
-    let svd = qr.r().svd(true, true);
+    let svd = bounded_svd(qr.r())?;
     let (u, v_t) = (svd.u?, svd.v_t?);
     let largest = svd.singular_values.max();
     let rhs = u.transpose() * qt.rows(0, p);

@@ -168,6 +168,16 @@ fn markdown(d: &Diagnosis) -> String {
         v.reduction * 100.0,
         v.reason
     );
+    if let Some(p) = &d.pair {
+        let _ = writeln!(
+            s,
+            "**Two effects:** `{}` with `{}` on top (held-out gap reduction {:.1} %; the second closes {:.1} % of what the first leaves).\n",
+            p.effects[0],
+            p.effects[1],
+            p.reduction * 100.0,
+            p.gain_over_single * 100.0
+        );
+    }
     let _ = writeln!(s, "- Data: {}\n- Nominal: {}", d.split, d.nominal);
     let _ = writeln!(
         s,

@@ -12,6 +12,7 @@
 //! pendulum and the multirotor are integrating or unstable in open loop: their records must be
 //! diagnosed in the loop they were recorded in, which the suite does not cover.
 
+use super::calibration::Table;
 use super::data::Record;
 use super::model::Scales;
 use super::nominal::fit_linear_of_order;
@@ -382,10 +383,14 @@ pub struct CaseResult {
     pub verdict: String,
     /// The verdict's confidence (0–1).
     pub confidence: f64,
+    /// The verdict's confidence before calibration (0–1).
+    pub raw_confidence: f64,
     /// The verdict's held-out gap reduction.
     pub reduction: f64,
     /// The first three candidates, best first.
     pub top3: Vec<String>,
+    /// The two effects reported together, when the diagnosis found a pair.
+    pub pair: Option<[String; 2]>,
     /// Relative error of the recovered main parameter (when the effect has one to compare).
     pub parameter_error: Option<f64>,
     /// The verdict's reason, in one sentence.
@@ -467,15 +472,26 @@ pub struct SuiteSummary {
     /// Median relative error of the recovered main parameter (delay, lag, saturation level,
     /// dead-zone and backlash width, drift rate), where the truth was named.
     pub median_parameter_error: Option<f64>,
-    /// Expected calibration error: Σ bins |hit rate − mean confidence| · share.
+    /// Expected calibration error, Σ bins |hit rate − mean confidence| · share, of the
+    /// calibrated confidence cross-validated across excitations (the map fitted on the
+    /// random-step cases judges the multisine ones and the other way round).
     pub calibration_error: f64,
-    /// Confidence bins.
+    /// The same of the raw (uncalibrated) confidence.
+    pub calibration_error_raw: f64,
+    /// The calibration map fitted on all single-effect cases (what [`calibration::SUITE`]
+    /// holds).
+    pub calibration_table: Table,
+    /// Confidence bins of the cross-validated calibrated confidence.
     pub calibration: Vec<CalibrationBin>,
     /// Pair cases run.
     pub pair_cases: usize,
     /// Share of pair cases whose verdict is one of the two effects and whose other effect is
-    /// among the first three candidates.
+    /// the reported pair's second or among the first three candidates.
     pub pair_both_reported: f64,
+    /// Share of pair cases whose reported pair is exactly the two effects.
+    pub pair_found: f64,
+    /// Share of single-effect cases (clean and parameter-only included) with a pair reported.
+    pub pair_on_single_cases: f64,
     /// Share of pair cases whose verdict is one of the two.
     pub pair_one_named: f64,
     /// `confusion[truth][verdict]` = cases.
@@ -484,6 +500,32 @@ pub struct SuiteSummary {
     pub wall_s: f64,
     /// Every case and its result.
     pub results: Vec<CaseResult>,
+}
+
+/// The expected calibration error of (confidence, hit) pairs and their bins of width 0.2.
+fn calibration_bins(cases: &[(f64, bool)]) -> (f64, Vec<CalibrationBin>) {
+    let edges = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0001];
+    let bins: Vec<CalibrationBin> = edges
+        .windows(2)
+        .map(|w| {
+            let inside: Vec<&(f64, bool)> =
+                cases.iter().filter(|c| c.0 >= w[0] && c.0 < w[1]).collect();
+            let k = inside.len().max(1) as f64;
+            CalibrationBin {
+                from: w[0],
+                to: w[1].min(1.0),
+                cases: inside.len(),
+                mean_confidence: inside.iter().map(|c| c.0).sum::<f64>() / k,
+                hit_rate: inside.iter().filter(|c| c.1).count() as f64 / k,
+            }
+        })
+        .collect();
+    let n = cases.len().max(1) as f64;
+    let ece = bins
+        .iter()
+        .map(|b| (b.hit_rate - b.mean_confidence).abs() * b.cases as f64 / n)
+        .sum();
+    (ece, bins)
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -498,7 +540,6 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
     let (pairs, singles): (Vec<&CaseResult>, Vec<&CaseResult>) =
         results.iter().partition(|r| r.case.second.is_some());
-    let n = singles.len().max(1) as f64;
     let share = |f: &dyn Fn(&CaseResult) -> bool, set: &[&CaseResult]| {
         set.iter().filter(|r| f(r)).count() as f64 / set.len().max(1) as f64
     };
@@ -516,28 +557,40 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
             .entry(r.verdict.clone())
             .or_default() += 1;
     }
-    let edges = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0001];
-    let calibration: Vec<CalibrationBin> = edges
-        .windows(2)
-        .map(|w| {
-            let inside: Vec<&&CaseResult> = singles
+    // The calibration map judged blind: fitted on one excitation's cases, applied to the other's.
+    let fitted_on = |exc: Excitation| {
+        Table::fit(
+            singles
                 .iter()
-                .filter(|r| r.confidence >= w[0] && r.confidence < w[1])
-                .collect();
-            let k = inside.len().max(1) as f64;
-            CalibrationBin {
-                from: w[0],
-                to: w[1].min(1.0),
-                cases: inside.len(),
-                mean_confidence: inside.iter().map(|r| r.confidence).sum::<f64>() / k,
-                hit_rate: inside.iter().filter(|r| r.hit()).count() as f64 / k,
-            }
+                .filter(|r| r.case.excitation == exc)
+                .map(|r| (r.verdict.as_str(), r.raw_confidence, r.hit())),
+        )
+    };
+    let (on_steps, on_sines) = (
+        fitted_on(Excitation::RandomSteps),
+        fitted_on(Excitation::Multisine),
+    );
+    let cross_validated: Vec<(f64, bool)> = singles
+        .iter()
+        .map(|r| {
+            let table = match r.case.excitation {
+                Excitation::RandomSteps => &on_sines,
+                Excitation::Multisine => &on_steps,
+            };
+            (table.confidence(&r.verdict, r.raw_confidence), r.hit())
         })
         .collect();
-    let calibration_error = calibration
+    let (calibration_error, calibration) = calibration_bins(&cross_validated);
+    let raw: Vec<(f64, bool)> = singles
         .iter()
-        .map(|b| (b.hit_rate - b.mean_confidence).abs() * b.cases as f64 / n)
-        .sum();
+        .map(|r| (r.raw_confidence, r.hit()))
+        .collect();
+    let (calibration_error_raw, _) = calibration_bins(&raw);
+    let calibration_table = Table::fit(
+        singles
+            .iter()
+            .map(|r| (r.verdict.as_str(), r.raw_confidence, r.hit())),
+    );
     let pair_hit = |r: &CaseResult| {
         let second = r.case.second.as_deref().unwrap_or_default();
         r.verdict == r.case.truth || r.verdict == second
@@ -549,7 +602,18 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
         } else {
             r.case.truth.as_str()
         };
-        pair_hit(r) && r.top3.iter().any(|c| c == other)
+        pair_hit(r)
+            && (r.top3.iter().any(|c| c == other) || r.pair.as_ref().is_some_and(|p| p[1] == other))
+    };
+    let pair_found = |r: &CaseResult| {
+        let second = r.case.second.as_deref().unwrap_or_default();
+        r.pair.as_ref().is_some_and(|p| {
+            let mut got = [p[0].as_str(), p[1].as_str()];
+            let mut want = [r.case.truth.as_str(), second];
+            got.sort_unstable();
+            want.sort_unstable();
+            got == want
+        })
     };
     SuiteSummary {
         schema: SCHEMA.into(),
@@ -567,9 +631,13 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
         .unwrap_or(0.0),
         median_parameter_error: median(singles.iter().filter_map(|r| r.parameter_error).collect()),
         calibration_error,
+        calibration_error_raw,
         calibration,
+        calibration_table,
         pair_cases: pairs.len(),
         pair_both_reported: share(&pair_both, &pairs),
+        pair_found: share(&pair_found, &pairs),
+        pair_on_single_cases: share(&|r| r.pair.is_some(), &singles),
         pair_one_named: share(&pair_hit, &pairs),
         confusion,
         wall_s,
@@ -614,6 +682,7 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
         Ok((d, _)) => CaseResult {
             verdict: d.verdict.effect.clone(),
             confidence: d.verdict.confidence,
+            raw_confidence: d.verdict.raw_confidence,
             reduction: d.verdict.reduction,
             top3: d
                 .candidates
@@ -621,6 +690,7 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
                 .take(3)
                 .map(|c| c.effect.clone())
                 .collect(),
+            pair: d.pair.as_ref().map(|p| p.effects.clone()),
             parameter_error: parameter_error(case, &d),
             reason: d.verdict.reason.clone(),
             error: None,
@@ -629,8 +699,10 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
         Err(e) => CaseResult {
             verdict: "refused".into(),
             confidence: 0.0,
+            raw_confidence: 0.0,
             reduction: 0.0,
             top3: Vec::new(),
+            pair: None,
             parameter_error: None,
             reason: String::new(),
             error: Some(e.to_string()),
@@ -765,8 +837,8 @@ pub fn summary_lines(s: &SuiteSummary) -> String {
         None => out.push_str("median parameter recovery error: no comparable case\n"),
     }
     out.push_str(&format!(
-        "confidence calibration error (ECE): {:.3}\n",
-        s.calibration_error
+        "confidence calibration error (ECE), calibrated and cross-validated across excitations: {:.3} (raw confidence: {:.3})\n",
+        s.calibration_error, s.calibration_error_raw
     ));
     for b in s.calibration.iter().filter(|b| b.cases > 0) {
         out.push_str(&format!(
@@ -774,11 +846,26 @@ pub fn summary_lines(s: &SuiteSummary) -> String {
             b.from, b.to, b.cases, b.mean_confidence, b.hit_rate
         ));
     }
+    let rows: Vec<String> = s
+        .calibration_table
+        .0
+        .iter()
+        .map(|row| {
+            let cells: Vec<String> = row.iter().map(|v| format!("{v:.3}")).collect();
+            format!("[{}]", cells.join(", "))
+        })
+        .collect();
+    out.push_str(&format!(
+        "calibration table (rows effect/none/unknown/parameter_mismatch, raw-confidence bins of 0.2): [{}]\n",
+        rows.join(", ")
+    ));
     if s.pair_cases > 0 {
         out.push_str(&format!(
-            "effect pairs: one named in {}, both reported (verdict + top-3) in {}\n",
+            "effect pairs: one named in {}, both reported (verdict + pair or top-3) in {}, the pair itself found in {}; a pair reported on {} of the single-effect cases\n",
             pct(s.pair_one_named),
-            pct(s.pair_both_reported)
+            pct(s.pair_both_reported),
+            pct(s.pair_found),
+            pct(s.pair_on_single_cases)
         ));
     }
     out
