@@ -150,3 +150,22 @@ fn cascaded_tanks_gap_is_not_called_noise() {
     let d = run("tanks", rec("uEst", "yEst"), Some(rec("uVal", "yVal")));
     assert_ne!(d.verdict.effect, "none", "{:?}", d.verdict);
 }
+
+/// The SmartHysteresis piezo record (150 V, 1 Hz; 10-sample block means, 2 ms, split in time):
+/// a symmetric loop about zero, which a linear model misses by its hysteresis.
+#[test]
+fn smart_hysteresis_piezo_record_is_hysteresis() {
+    // Columns after the empty first one: t, displacement (µm), voltage (V).
+    let t = data("piezo_hysteresis/SmartHysteresis_hysteresis_v_150_1hz.csv");
+    let (y, u) = (t.column_at(1).unwrap(), t.column_at(2).unwrap());
+    let m = 10;
+    let real = Record::new(
+        "smart_hysteresis",
+        2e-4 * m as f64,
+        block_mean(u, m),
+        block_mean(y, m),
+    );
+    let d = run("smart_hysteresis", real, None);
+    assert_eq!(d.verdict.effect, "hysteresis", "{:?}", d.verdict);
+    assert!(d.verdict.reduction > 0.5, "{:?}", d.verdict);
+}
