@@ -199,8 +199,6 @@ const EXTENSION_GAIN: f64 = 0.35;
 /// Share of the verdict's remaining held-out gap a second effect on top of it must close for
 /// the pair to be reported.
 const PAIR_GAIN: f64 = 0.6;
-/// Runners-up tried as the second effect of a pair.
-const PAIR_CANDIDATES: usize = ALL_EFFECTS.len();
 
 /// Effects that extend another: (extension, the effect it contains).
 const EXTENSIONS: [(&str, &str); 2] = [
@@ -381,7 +379,6 @@ pub fn diagnose(
                 .iter()
                 .filter(|(c, _)| c.effect != first.effect && c.reduction > 0.0)
                 .filter_map(|(c, _)| ALL_EFFECTS.iter().copied().find(|e| e.name() == c.effect))
-                .take(PAIR_CANDIDATES)
                 .collect();
             second_effect(first, model, &runners_up, &ctx, train, &hold_rms, before)
         });
