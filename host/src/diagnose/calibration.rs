@@ -37,8 +37,8 @@ fn kind(verdict: &str) -> usize {
     }
 }
 
-/// The bin of a raw confidence (column of a [`Table`]).
-fn bin(raw: f64) -> usize {
+/// The bin of a confidence (column of a [`Table`]): `[i/BINS, (i+1)/BINS)`, 1 in the last.
+pub fn bin(raw: f64) -> usize {
     ((raw.clamp(0.0, 1.0) * BINS as f64) as usize).min(BINS - 1)
 }
 

@@ -275,27 +275,7 @@ pub fn diagnose(
         Context::new(nominal_model.structure.clone(), train, scales).starting_from(&nominal_model);
     let nominal_bic = bic(nominal_train_rms, train.len(), nominal_model.theta.len());
 
-    // The candidates are independent: one worker per core, effects dealt out in turn.
-    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut fits: Vec<effects::EffectFit> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..workers)
-            .map(|w| {
-                let ctx = &ctx;
-                scope.spawn(move || {
-                    ALL_EFFECTS
-                        .iter()
-                        .skip(w)
-                        .step_by(workers)
-                        .filter_map(|&e| fit_effect(e, ctx, train))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
+    let mut fits = fit_in_parallel(&ALL_EFFECTS, &ctx, train);
     let recalibrated = fit_recalibrated(&ctx, train);
     fits.retain_mut(|f| {
         f.effect != effects::Effect::Resonance
@@ -355,7 +335,7 @@ pub fn diagnose(
     let white = within_resolution
         || residual_tests.whiteness_max_autocorrelation
             <= WHITE_MARGIN * residual_tests.white_bound;
-    let mut verdict = decide(
+    let verdict = decide(
         &mut scored,
         before,
         recal_rms,
@@ -363,25 +343,19 @@ pub fn diagnose(
         user_nominal,
         white,
     );
-    verdict.raw_confidence = verdict.confidence;
-    verdict.confidence = calibration::SUITE.confidence(&verdict.effect, verdict.raw_confidence);
-    let chosen = scored
-        .iter()
-        .find(|(c, _)| c.effect == verdict.effect)
+    let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
+    let chosen = verdicts_fit
         .or(scored.first())
         .map(|(_, m)| m.clone())
         .unwrap_or_else(|| nominal_model.clone());
-    let pair = scored
-        .iter()
-        .find(|(c, _)| c.effect == verdict.effect)
-        .and_then(|(first, model)| {
-            let runners_up: Vec<effects::Effect> = scored
-                .iter()
-                .filter(|(c, _)| c.effect != first.effect && c.reduction > 0.0)
-                .filter_map(|(c, _)| ALL_EFFECTS.iter().copied().find(|e| e.name() == c.effect))
-                .collect();
-            second_effect(first, model, &runners_up, &ctx, train, &hold_rms, before)
-        });
+    let pair = verdicts_fit.and_then(|(first, model)| {
+        let runners_up: Vec<effects::Effect> = scored
+            .iter()
+            .filter(|(c, _)| c.effect != first.effect && c.reduction > 0.0)
+            .filter_map(|(c, _)| ALL_EFFECTS.iter().copied().find(|e| e.name() == c.effect))
+            .collect();
+        second_effect(first, model, &runners_up, &ctx, train, &hold_rms, before)
+    });
     let augmented = simulate_hold(&chosen).unwrap_or_else(|| nominal_hold.clone());
     let location = location_before.localise(&augmented);
     let diagnosis = Diagnosis {
@@ -411,6 +385,35 @@ pub fn diagnose(
     Ok((diagnosis, traces))
 }
 
+/// `effects` fitted on `train` around `ctx`: they are independent, so one worker per core,
+/// effects dealt out in turn (the fits come back worker by worker); those that cannot be fitted
+/// are left out.
+fn fit_in_parallel(
+    effects: &[effects::Effect],
+    ctx: &Context,
+    train: &data::Record,
+) -> Vec<effects::EffectFit> {
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|w| {
+                scope.spawn(move || {
+                    effects
+                        .iter()
+                        .skip(w)
+                        .step_by(workers)
+                        .filter_map(|&e| fit_effect(e, ctx, train))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    })
+}
+
 /// The second effect of a pair: each of `runners_up` fitted on top of the verdict's model
 /// `first_model` (its structure kept, its coefficients a start), judged on held-out data; the
 /// best one that closes [`PAIR_GAIN`] of the verdict's remaining gap, if any. An effect that
@@ -430,16 +433,19 @@ fn second_effect(
         ..ctx.clone()
     }
     .starting_from(first_model);
-    runners_up
+    let seconds: Vec<effects::Effect> = runners_up
         .iter()
-        .filter(|&&e| {
+        .copied()
+        .filter(|&e| {
             let nested = EXTENSIONS.iter().any(|&(x, y)| {
                 (x, y) == (e.name(), first.effect.as_str())
                     || (y, x) == (e.name(), first.effect.as_str())
             });
             !nested && effects::composes(e, &on_top)
         })
-        .filter_map(|&e| fit_effect(e, &on_top, train))
+        .collect();
+    fit_in_parallel(&seconds, &on_top, train)
+        .into_iter()
         .map(|f| (hold_rms(&f.fitted.model), f))
         .filter(|(after, _)| *after < (1.0 - PAIR_GAIN) * first.holdout_rms_after)
         .min_by(|a, b| a.0.total_cmp(&b.0))
@@ -474,6 +480,17 @@ fn rank(scored: &mut [(Candidate, Model)]) {
                 scored[e..=b].rotate_right(1);
             }
         }
+    }
+}
+
+/// A verdict whose confidence is `raw_confidence` calibrated on the validation suite.
+fn verdict(effect: &str, raw_confidence: f64, reduction: f64, reason: String) -> Verdict {
+    Verdict {
+        effect: effect.into(),
+        confidence: calibration::SUITE.confidence(effect, raw_confidence),
+        raw_confidence,
+        reduction,
+        reason,
     }
 }
 
@@ -517,70 +534,60 @@ fn decide(
                 "yet the residual is not white: a gap remains that no candidate explains",
             )
         };
-        return Verdict {
-            effect: effect.into(),
-            confidence: (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
-            raw_confidence: 0.0,
-            reduction: 0.0,
-            reason: format!(
+        return verdict(
+            effect,
+            (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
+            0.0,
+            format!(
                 "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %): {why}",
                 NOISE_FLOOR_REDUCTION * 100.0,
                 top_any * 100.0
             ),
-        };
+        );
     }
     let Some((best, _)) = scored.first() else {
-        return Verdict {
-            effect: "unknown".into(),
-            confidence: 0.0,
-            raw_confidence: 0.0,
-            reduction: 0.0,
-            reason: "no candidate could be fitted".into(),
-        };
+        return verdict("unknown", 0.0, 0.0, "no candidate could be fitted".into());
     };
     if user_nominal && best.effect != "parameter_mismatch" {
         let recal_red = reduction(before, recal_rms);
         if recal_red >= NOISE_FLOOR_REDUCTION
             && best.holdout_rms_after > BEYOND_RECALIBRATION * recal_rms
         {
-            return Verdict {
-                effect: "parameter_mismatch".into(),
-                confidence: (recal_red / best_red.max(1e-12)).clamp(0.0, 1.0),
-                raw_confidence: 0.0,
-                reduction: recal_red,
-                reason: format!(
+            return verdict(
+                "parameter_mismatch",
+                (recal_red / best_red.max(1e-12)).clamp(0.0, 1.0),
+                recal_red,
+                format!(
                     "recalibrating the nominal closes {:.1} % of the gap and {} adds too little beyond it",
                     recal_red * 100.0,
                     best.effect
                 ),
-            };
+            );
         }
     }
     if best_red < EXPLAINED_SHARE * flex_red {
-        return Verdict {
-            effect: "unknown".into(),
-            confidence: (1.0 - best_red / flex_red).clamp(0.0, 1.0),
-            raw_confidence: 0.0,
-            reduction: 0.0,
-            reason: format!(
+        return verdict(
+            "unknown",
+            (1.0 - best_red / flex_red).clamp(0.0, 1.0),
+            0.0,
+            format!(
                 "a flexible model closes {:.1} % of the gap, the best named effect ({}) only {:.1} %",
                 flex_red * 100.0,
                 best.effect,
                 best_red * 100.0
             ),
-        };
+        );
     }
-    Verdict {
-        effect: best.effect.clone(),
-        confidence: best.confidence,
-        raw_confidence: 0.0,
-        reduction: best.reduction,
-        reason: format!(
+    verdict(
+        &best.effect,
+        best.confidence,
+        best.reduction,
+        format!(
             "{} closes {:.1} % of the held-out gap (runner-up {:.1} %, flexible bound {:.1} %)",
             best.effect,
             best_red * 100.0,
             second_red * 100.0,
             flex_red * 100.0
         ),
-    }
+    )
 }

@@ -880,11 +880,13 @@ const GAUSS_NEWTON_TOLERANCE: f64 = 1e-4;
 fn refine_output_error(best: &mut Fitted, train: &Record, steps: usize) {
     let structure = best.model.structure.clone();
     let scales = best.model.scales;
+    // The free run of `best`, carried from the step that accepted it.
+    let mut run = best.model.simulate(train);
     for _ in 0..steps {
-        let Some(run) = best.model.simulate(train) else {
+        let Some(current) = run.take() else {
             return;
         };
-        let Some(ls) = structure.gauss_newton(train, &scales, &best.model.theta, &run) else {
+        let Some(ls) = structure.gauss_newton(train, &scales, &best.model.theta, &current) else {
             return;
         };
         let mut step = 1.0;
@@ -902,24 +904,27 @@ fn refine_output_error(best: &mut Fitted, train: &Record, steps: usize) {
                 theta,
                 scales,
             };
-            let rms = model.rms_error(train);
-            if rms < best.train_rms {
-                accepted = Some((model, rms));
-                break;
+            if let Some(sim) = model.simulate(train) {
+                let rms = settled_rms(&sim, &train.y);
+                if rms < best.train_rms {
+                    accepted = Some((model, rms, sim));
+                    break;
+                }
             }
             step *= 0.5;
         }
-        let Some((model, rms)) = accepted else {
+        let Some((model, rms, sim)) = accepted else {
             return;
         };
         let gain = 1.0 - rms / best.train_rms;
         *best = Fitted {
             model,
-            std: ls.std.clone(),
+            std: ls.std,
             train_rms: rms,
         };
         if gain < GAUSS_NEWTON_TOLERANCE {
             return;
         }
+        run = Some(sim);
     }
 }

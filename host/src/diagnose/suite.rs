@@ -12,7 +12,7 @@
 //! pendulum and the multirotor are integrating or unstable in open loop: their records must be
 //! diagnosed in the loop they were recorded in, which the suite does not cover.
 
-use super::calibration::Table;
+use super::calibration::{bin, Table, BINS};
 use super::data::Record;
 use super::model::Scales;
 use super::nominal::fit_linear_of_order;
@@ -478,7 +478,7 @@ pub struct SuiteSummary {
     pub calibration_error: f64,
     /// The same of the raw (uncalibrated) confidence.
     pub calibration_error_raw: f64,
-    /// The calibration map fitted on all single-effect cases (what [`calibration::SUITE`]
+    /// The calibration map fitted on all single-effect cases (what [`super::calibration::SUITE`]
     /// holds).
     pub calibration_table: Table,
     /// Confidence bins of the cross-validated calibrated confidence.
@@ -502,18 +502,16 @@ pub struct SuiteSummary {
     pub results: Vec<CaseResult>,
 }
 
-/// The expected calibration error of (confidence, hit) pairs and their bins of width 0.2.
+/// The expected calibration error of (confidence, hit) pairs and their bins, the calibration
+/// map's ([`bin`]).
 fn calibration_bins(cases: &[(f64, bool)]) -> (f64, Vec<CalibrationBin>) {
-    let edges = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0001];
-    let bins: Vec<CalibrationBin> = edges
-        .windows(2)
-        .map(|w| {
-            let inside: Vec<&(f64, bool)> =
-                cases.iter().filter(|c| c.0 >= w[0] && c.0 < w[1]).collect();
+    let bins: Vec<CalibrationBin> = (0..BINS)
+        .map(|i| {
+            let inside: Vec<&(f64, bool)> = cases.iter().filter(|c| bin(c.0) == i).collect();
             let k = inside.len().max(1) as f64;
             CalibrationBin {
-                from: w[0],
-                to: w[1].min(1.0),
+                from: i as f64 / BINS as f64,
+                to: (i + 1) as f64 / BINS as f64,
                 cases: inside.len(),
                 mean_confidence: inside.iter().map(|c| c.0).sum::<f64>() / k,
                 hit_rate: inside.iter().filter(|c| c.1).count() as f64 / k,
@@ -558,17 +556,17 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
             .or_default() += 1;
     }
     // The calibration map judged blind: fitted on one excitation's cases, applied to the other's.
-    let fitted_on = |exc: Excitation| {
+    let fitted_on = |keep: &dyn Fn(&CaseResult) -> bool| {
         Table::fit(
             singles
                 .iter()
-                .filter(|r| r.case.excitation == exc)
+                .filter(|r| keep(r))
                 .map(|r| (r.verdict.as_str(), r.raw_confidence, r.hit())),
         )
     };
     let (on_steps, on_sines) = (
-        fitted_on(Excitation::RandomSteps),
-        fitted_on(Excitation::Multisine),
+        fitted_on(&|r| r.case.excitation == Excitation::RandomSteps),
+        fitted_on(&|r| r.case.excitation == Excitation::Multisine),
     );
     let cross_validated: Vec<(f64, bool)> = singles
         .iter()
@@ -586,11 +584,7 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
         .map(|r| (r.raw_confidence, r.hit()))
         .collect();
     let (calibration_error_raw, _) = calibration_bins(&raw);
-    let calibration_table = Table::fit(
-        singles
-            .iter()
-            .map(|r| (r.verdict.as_str(), r.raw_confidence, r.hit())),
-    );
+    let calibration_table = fitted_on(&|_| true);
     let pair_hit = |r: &CaseResult| {
         let second = r.case.second.as_deref().unwrap_or_default();
         r.verdict == r.case.truth || r.verdict == second
