@@ -21,10 +21,10 @@ pub struct Table(pub [[f64; BINS]; KINDS]);
 /// The table measured by the full suite (`cargo run --release -- diagnose-suite`, 198 cases,
 /// 2026-12-17; its "calibration table" line).
 pub const SUITE: Table = Table([
-    [0.810, 0.810, 0.762, 0.943, 0.937],
-    [0.704, 0.704, 0.704, 0.704, 0.719],
-    [0.167, 0.167, 0.167, 0.167, 0.056],
-    [0.750, 0.750, 0.844, 0.750, 0.583],
+    [0.886, 0.886, 0.878, 0.899, 0.947],
+    [0.704, 0.704, 0.469, 0.704, 0.746],
+    [0.200, 0.200, 0.200, 0.200, 0.080],
+    [0.938, 0.938, 0.991, 0.938, 0.969],
 ]);
 
 /// The kind of a verdict (row of a [`Table`]).

@@ -61,6 +61,9 @@ pub struct Context {
     /// starts its Steiglitz–McBride passes from the nominal's poles (empty: from the
     /// equation-error fit alone).
     pub nominal_poles: Vec<f64>,
+    /// The nominal's own coefficients (its `a_i`, then its input taps) held as given in every
+    /// fit, only the effect's terms and an offset fitted (empty: every coefficient is refitted).
+    pub kept: Vec<f64>,
 }
 
 fn range(x: &[f64]) -> (f64, f64) {
@@ -83,6 +86,7 @@ impl Context {
             dt_s: train.dt_s,
             y_lattice: output_lattice(&train.y),
             nominal_poles: Vec::new(),
+            kept: Vec::new(),
         }
     }
 
@@ -92,14 +96,28 @@ impl Context {
         self
     }
 
-    /// Fit `structure` on `train` with `passes` refinement passes, from the nominal's poles.
+    /// The same context whose fits keep the coefficients of `nominal` (whose poles they also
+    /// start from) and fit only what an effect adds.
+    pub fn keeping(self, nominal: &Model) -> Context {
+        let mut ctx = self.starting_from(nominal);
+        let s = &nominal.structure;
+        ctx.kept = nominal.theta[..s.na + s.nb].to_vec();
+        ctx
+    }
+
+    /// Fit `structure` on `train` with `passes` refinement passes, from the nominal's poles (with
+    /// its coefficients kept, a structure of other orders than the nominal's cannot be fitted).
     fn fit(&self, structure: &Structure, train: &Record, passes: usize) -> Option<Fitted> {
+        if !self.kept.is_empty() && (structure.na, structure.nb) != (self.base.na, self.base.nb) {
+            return None;
+        }
         fit_from(
             structure,
             train,
             &self.scales,
             passes,
             Some(self.nominal_poles.as_slice()).filter(|a| !a.is_empty()),
+            &self.kept,
         )
     }
 }
@@ -202,8 +220,9 @@ fn thresholds(r_max: f64) -> Vec<f64> {
 
 /// How a candidate effect augments the nominal's structure.
 trait Augmentation {
-    /// Number of continuous parameters (each searched in [0, 1]).
-    fn dims(self) -> usize;
+    /// Number of continuous parameters (each searched in [0, 1]), with the nominal's
+    /// coefficients `kept` or refitted.
+    fn dims(self, kept: bool) -> usize;
     /// Discrete variants (where the effect sits, or an integer parameter).
     fn variants(self) -> Vec<&'static str>;
     /// The augmented structure for unit parameters `p` and variant `variant`.
@@ -213,10 +232,13 @@ trait Augmentation {
 }
 
 impl Augmentation for Effect {
-    /// Number of continuous parameters (each searched in [0, 1]).
-    fn dims(self) -> usize {
+    /// Number of continuous parameters (each searched in [0, 1]), with the nominal's
+    /// coefficients `kept` or refitted.
+    fn dims(self, kept: bool) -> usize {
         match self {
             Effect::Saturation | Effect::DeadZone | Effect::RateDependentHysteresis => 2,
+            // Kept, the mode's frequency and damping are searched; refitted, two more poles.
+            Effect::Resonance if kept => 2,
             Effect::ActuatorLag
             | Effect::Backlash
             | Effect::StribeckFriction
@@ -254,6 +276,10 @@ impl Augmentation for Effect {
         let du = (u1 - u0).max(1e-300);
         let dy = (y1 - y0).max(1e-300);
         let fb_lags = s.nb.clamp(1, 2);
+        if !ctx.kept.is_empty() {
+            s.shared_taps = Some(ctx.kept[s.na..].to_vec());
+            s.estimated_start = true;
+        }
         match self {
             Effect::Delay => s.delay += variant + 1,
             Effect::ActuatorLag => {
@@ -311,14 +337,31 @@ impl Augmentation for Effect {
                     s.exogenous.push(Exogenous::PlayBank {
                         thresholds: bank,
                         rate_gain: p.get(1).map_or(0.0, |g| 4.0 * g),
+                        relative: !ctx.kept.is_empty(),
                     });
                 } else {
-                    s.feedback = Some((Feedback::PlayBank { thresholds: bank }, fb_lags));
+                    s.feedback = Some((
+                        Feedback::PlayBank {
+                            thresholds: bank,
+                            relative: !ctx.kept.is_empty(),
+                        },
+                        fb_lags,
+                    ));
                 }
             }
             Effect::Creep => s.exogenous.push(Exogenous::SlowFilter {
                 pole: pole(log_span(p[0], 20.0, 20_000.0)),
             }),
+            Effect::Resonance if !ctx.kept.is_empty() => {
+                // Cycles per sample and damping ratio, log-spaced.
+                let w = std::f64::consts::TAU * log_span(p[0], 2e-3, 0.4);
+                let zeta = log_span(p[1], 5e-3, RESONANCE_MAX_DAMPING);
+                let r = (-zeta * w).exp();
+                s.input = InputMap::Mode {
+                    a1: 2.0 * r * (w * (1.0 - zeta * zeta).sqrt()).cos(),
+                    a2: -r * r,
+                };
+            }
             Effect::Resonance => {
                 s.na += 2;
                 s.nb += 2;
@@ -408,12 +451,15 @@ impl Augmentation for Effect {
             }
             (Effect::Hysteresis | Effect::RateDependentHysteresis, _, _, fb, exo) => {
                 let (bank, scale) = match (fb, exo) {
-                    (Some((Feedback::PlayBank { thresholds }, _)), _) => (thresholds, sc.y_scale),
+                    (Some((Feedback::PlayBank { thresholds, .. }, _)), _) => {
+                        (thresholds, sc.y_scale)
+                    }
                     (
                         _,
                         Some(Exogenous::PlayBank {
                             thresholds,
                             rate_gain,
+                            ..
                         }),
                     ) => {
                         if self == Effect::RateDependentHysteresis {
@@ -427,6 +473,15 @@ impl Augmentation for Effect {
                     "largest_play_threshold",
                     bank.last().copied().unwrap_or(0.0) * scale,
                 );
+            }
+            (Effect::Resonance, InputMap::Mode { a1, a2 }, ..) => {
+                // z² − a1·z − a2 = 0: r² = −a2, 2r·cos θ = a1, then s = ln(r·e^{jθ})/dt.
+                let r = (-a2).max(0.0).sqrt();
+                let theta = (a1 / (2.0 * r).max(1e-300)).clamp(-1.0, 1.0).acos();
+                let (re, im) = (r.ln(), theta);
+                let wn = (re * re + im * im).sqrt() / ctx.dt_s;
+                put("frequency_hz", wn / std::f64::consts::TAU);
+                put("damping_ratio", -re / (wn * ctx.dt_s).max(1e-300));
             }
             (Effect::Creep, _, _, _, Some(Exogenous::SlowFilter { pole })) => {
                 put("tau_s", -ctx.dt_s / pole.ln());
@@ -464,6 +519,8 @@ pub struct EffectFit {
     pub n_params: usize,
     /// The effect's parameters in physical units (`…_std`: one standard deviation).
     pub params: BTreeMap<String, f64>,
+    /// Whether the nominal's own coefficients were kept (see [`Context::kept`]).
+    pub nominal_kept: bool,
 }
 
 /// Nelder–Mead on the unit box (a few lines; no optimiser crate needed for ≤ 2 parameters).
@@ -543,7 +600,7 @@ const SIMPLEX_EVALS: usize = 16;
 /// training error (fits with one refinement pass), a simplex search from the best seed, then the final
 /// fit with full refinement.
 pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<EffectFit> {
-    let dims = effect.dims();
+    let dims = effect.dims(!ctx.kept.is_empty());
     let seeds: Vec<Vec<f64>> = match dims {
         0 => vec![vec![]],
         1 => [0.05, 0.25, 0.5, 0.75, 0.95]
@@ -587,16 +644,19 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
     Some(EffectFit {
         effect,
         variant: effect.variants()[variant].to_owned(),
-        n_params: structure.n_coefficients() + dims + usize::from(effect == Effect::Delay),
+        n_params: structure.n_coefficients() - ctx.kept.len()
+            + dims
+            + usize::from(effect == Effect::Delay),
         params,
         fitted,
+        nominal_kept: !ctx.kept.is_empty(),
     })
 }
 
 /// Whether `effect` can be added on top of `ctx`'s base without taking a place the base already
 /// fills (its input map, its output map, its output-history feature), in every variant.
 pub fn composes(effect: Effect, ctx: &Context) -> bool {
-    let p = vec![0.5; effect.dims()];
+    let p = vec![0.5; effect.dims(!ctx.kept.is_empty())];
     let b = &ctx.base;
     (0..effect.variants().len()).all(|v| {
         let s = effect.build(ctx, &p, v);
@@ -652,10 +712,15 @@ fn added_mode(base: &[f64], augmented: &[f64], dt_s: f64) -> Option<(f64, f64)> 
         .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
-/// Keep a `resonance` fit only when its two added poles are a lightly damped pair that
+/// Keep a `resonance` fit only when it is the nominal kept with a searched mode, or when its two
+/// added poles are a lightly damped pair that
 /// `recalibrated` (the nominal's own structure refitted) does not have — two more poles fit any
 /// extra dynamics — and put the pair's frequency and damping among its parameters.
 pub fn confirm_resonance(resonance: &mut EffectFit, recalibrated: &Fitted, ctx: &Context) -> bool {
+    if resonance.nominal_kept {
+        // The mode is the fit's own, its damping bounded by the search.
+        return true;
+    }
     let augmented = &resonance.fitted.model;
     let Some((frequency_hz, damping)) = added_mode(
         &recalibrated.model.theta[..recalibrated.model.structure.na],
@@ -678,8 +743,27 @@ pub fn fit_flexible(ctx: &Context, train: &Record) -> Option<Fitted> {
 }
 
 /// The nominal's own structure refitted (with a constant term): what recalibration alone gives.
-pub fn fit_recalibrated(ctx: &Context, train: &Record) -> Option<Fitted> {
-    ctx.fit(&ctx.base, train, FINAL_PASSES)
+/// The fit starts from the nominal's poles and again from those of each of `starts` (fits whose
+/// free run came closer to the data: the criterion of lightly damped dynamics has many basins,
+/// and a recalibration stuck in another one than the machine's would pass for an effect); the
+/// lowest training error wins.
+pub fn fit_recalibrated(ctx: &Context, train: &Record, starts: &[&Fitted]) -> Option<Fitted> {
+    let na = ctx.base.na;
+    std::iter::once(ctx.fit(&ctx.base, train, FINAL_PASSES))
+        .chain(
+            starts
+                .iter()
+                .filter(|f| f.model.structure.na == na)
+                .map(|f| {
+                    Context {
+                        nominal_poles: f.model.theta[..na].to_vec(),
+                        ..ctx.clone()
+                    }
+                    .fit(&ctx.base, train, FINAL_PASSES)
+                }),
+        )
+        .flatten()
+        .min_by(|a, b| a.train_rms.total_cmp(&b.train_rms))
 }
 
 #[cfg(test)]

@@ -24,7 +24,7 @@ pub mod suite;
 use data::{split, DataError, Record};
 use effects::{fit_effect, fit_flexible, fit_recalibrated, Context, ALL_EFFECTS};
 use localise::{Localisation, ResidualTests};
-use model::{rms_diff, Model, Scales};
+use model::{rms_diff, Fitted, Model, Scales};
 use nominal::{fit_linear, tf_model, DiscreteTf, NominalError};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -92,6 +92,11 @@ pub struct Candidate {
     pub delta_bic: f64,
     /// Parameters fitted.
     pub n_params: usize,
+    /// Whether the nominal's own coefficients were kept as given (only the effect's parameters
+    /// and an offset fitted): the simpler explanation, chosen when it does within
+    /// [`KEPT_TOLERANCE`] as well as the effect with the nominal refitted (and the verdict when
+    /// it does so against every refit with fewer parameters than the recalibration).
+    pub nominal_kept: bool,
     /// Confidence that this is the effect (0–1, heuristic, not yet calibrated on a suite).
     pub confidence: f64,
     /// Localisation findings that agree with this effect.
@@ -200,6 +205,14 @@ const EXTENSION_GAIN: f64 = 0.35;
 /// the pair to be reported.
 const PAIR_GAIN: f64 = 0.6;
 
+/// Relative held-out RMS within which the nominal as given with an effect is preferred to the
+/// effect with the nominal refitted, and within which it beats every refit (the recalibration
+/// included) as the verdict.
+pub const KEPT_TOLERANCE: f64 = 0.1;
+
+/// Refitted effects (the closest on the training part) whose poles also start a recalibration.
+const RECALIBRATION_STARTS: usize = 2;
+
 /// Effects that extend another: (extension, the effect it contains).
 const EXTENSIONS: [(&str, &str); 2] = [
     ("stribeck_friction", "coulomb_friction"),
@@ -276,7 +289,28 @@ pub fn diagnose(
     let nominal_bic = bic(nominal_train_rms, train.len(), nominal_model.theta.len());
 
     let mut fits = fit_in_parallel(&ALL_EFFECTS, &ctx, train);
-    let recalibrated = fit_recalibrated(&ctx, train);
+    // A coarse sensor's rounding error is not white (it is constant over a hold) but it is the
+    // floor all the same: the nominal's error within the reading's resolution counts as noise.
+    let within_resolution = ctx
+        .y_lattice
+        .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt());
+    // A user's nominal may need only the effect: each one fitted again with the nominal kept
+    // (not within the reading's resolution: rounding the nominal's run to the reading would
+    // pass for the fix of a gap that is only the reading's).
+    if user_nominal && !within_resolution {
+        let kept = ctx.clone().keeping(&nominal_model);
+        fits.extend(fit_in_parallel(&ALL_EFFECTS, &kept, train));
+    }
+    let recalibrated = {
+        let mut closest: Vec<&Fitted> = fits
+            .iter()
+            .filter(|f| !f.nominal_kept)
+            .map(|f| &f.fitted)
+            .collect();
+        closest.sort_by(|a, b| a.train_rms.total_cmp(&b.train_rms));
+        closest.truncate(RECALIBRATION_STARTS);
+        fit_recalibrated(&ctx, train, &closest)
+    };
     fits.retain_mut(|f| {
         f.effect != effects::Effect::Resonance
             || recalibrated
@@ -289,24 +323,39 @@ pub fn diagnose(
     let flex_rms = held_rms(flexible.as_ref().map(|f| &f.model));
 
     let location_before = localise::Localiser::new(hold, &nominal_hold, &ctx);
-    let mut scored: Vec<(Candidate, Model)> = fits
-        .into_iter()
-        .map(|f| {
-            let after = hold_rms(&f.fitted.model);
-            let cand = Candidate {
-                effect: f.effect.name().into(),
-                variant: f.variant.clone(),
-                params: f.params.clone(),
-                holdout_rms_after: after,
-                reduction: reduction(before, after),
-                delta_bic: bic(f.fitted.train_rms, train.len(), f.n_params) - nominal_bic,
-                n_params: f.n_params,
-                confidence: 0.0,
-                evidence: location_before.evidence(f.effect),
+    let mut scored: Vec<(Candidate, Model)> = Vec::new();
+    for f in fits {
+        let after = hold_rms(&f.fitted.model);
+        let cand = Candidate {
+            effect: f.effect.name().into(),
+            variant: f.variant.clone(),
+            params: f.params.clone(),
+            holdout_rms_after: after,
+            reduction: reduction(before, after),
+            delta_bic: bic(f.fitted.train_rms, train.len(), f.n_params) - nominal_bic,
+            n_params: f.n_params,
+            nominal_kept: f.nominal_kept,
+            confidence: 0.0,
+            evidence: location_before.evidence(f.effect),
+        };
+        // One candidate per effect: kept-nominal when it does about as well as the refit.
+        let preferred = |a: &Candidate, b: &Candidate| {
+            let within = |x: &Candidate, y: &Candidate| {
+                x.nominal_kept
+                    && !y.nominal_kept
+                    && x.holdout_rms_after <= (1.0 + KEPT_TOLERANCE) * y.holdout_rms_after
             };
-            (cand, f.fitted.model)
-        })
-        .collect();
+            within(a, b) || (!within(b, a) && a.holdout_rms_after < b.holdout_rms_after)
+        };
+        match scored.iter_mut().find(|(c, _)| c.effect == cand.effect) {
+            Some(slot) => {
+                if preferred(&cand, &slot.0) {
+                    *slot = (cand, f.fitted.model);
+                }
+            }
+            None => scored.push((cand, f.fitted.model)),
+        }
+    }
     if user_nominal {
         if let Some(r) = &recalibrated {
             scored.push((
@@ -318,6 +367,7 @@ pub fn diagnose(
                     reduction: reduction(before, recal_rms),
                     delta_bic: bic(r.train_rms, train.len(), r.model.theta.len()) - nominal_bic,
                     n_params: r.model.theta.len(),
+                    nominal_kept: false,
                     confidence: 0.0,
                     evidence: Vec::new(),
                 },
@@ -327,11 +377,6 @@ pub fn diagnose(
     }
     rank(&mut scored);
     let residual_tests = location_before.tests();
-    // A coarse sensor's rounding error is not white (it is constant over a hold) but it is the
-    // floor all the same: the nominal's error within the reading's resolution counts as noise.
-    let within_resolution = ctx
-        .y_lattice
-        .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt());
     let white = within_resolution
         || residual_tests.whiteness_max_autocorrelation
             <= WHITE_MARGIN * residual_tests.white_bound;
@@ -430,9 +475,14 @@ fn second_effect(
 ) -> Option<Pair> {
     let on_top = Context {
         base: first_model.structure.clone(),
+        kept: Vec::new(),
         ..ctx.clone()
-    }
-    .starting_from(first_model);
+    };
+    let on_top = if first.nominal_kept {
+        on_top.keeping(first_model)
+    } else {
+        on_top.starting_from(first_model)
+    };
     let seconds: Vec<effects::Effect> = runners_up
         .iter()
         .copied()
@@ -504,6 +554,28 @@ fn decide(
     white: bool,
 ) -> Verdict {
     let flex_red = reduction(before, flex_rms).max(0.0);
+    // The nominal as given with one effect, as good as any refit: the simpler explanation.
+    let refit_best = scored
+        .iter()
+        .map(|c| c.0.holdout_rms_after)
+        .fold(recal_rms, f64::min);
+    // Simpler also means fewer parameters than the recalibration has.
+    let recal_params = scored
+        .iter()
+        .find(|c| c.0.effect == "parameter_mismatch")
+        .map_or(usize::MAX, |c| c.0.n_params);
+    let kept_first = user_nominal
+        && scored
+            .iter()
+            .position(|c| {
+                c.0.nominal_kept
+                    && c.0.n_params < recal_params
+                    && c.0.holdout_rms_after <= (1.0 + KEPT_TOLERANCE) * refit_best
+                    && c.0.reduction >= NOISE_FLOOR_REDUCTION
+                    && c.0.reduction >= EXPLAINED_SHARE * flex_red
+            })
+            .map(|at| scored[..=at].rotate_right(1))
+            .is_some();
     let best_red = scored.first().map_or(0.0, |c| c.0.reduction.max(0.0));
     let second_red = scored.get(1).map_or(0.0, |c| c.0.reduction.max(0.0));
     let top_any = best_red.max(flex_red);
@@ -548,6 +620,21 @@ fn decide(
     let Some((best, _)) = scored.first() else {
         return verdict("unknown", 0.0, 0.0, "no candidate could be fitted".into());
     };
+    if kept_first {
+        return verdict(
+            &best.effect,
+            best.confidence,
+            best.reduction,
+            format!(
+                "{} on the nominal as given closes {:.1} % of the held-out gap, within {:.0} % of every refit (recalibrated {:.1} %, flexible bound {:.1} %)",
+                best.effect,
+                best_red * 100.0,
+                KEPT_TOLERANCE * 100.0,
+                reduction(before, recal_rms) * 100.0,
+                flex_red * 100.0
+            ),
+        );
+    }
     if user_nominal && best.effect != "parameter_mismatch" {
         let recal_red = reduction(before, recal_rms);
         if recal_red >= NOISE_FLOOR_REDUCTION

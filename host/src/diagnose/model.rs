@@ -95,6 +95,14 @@ pub enum InputMap {
         /// Discrete pole, 0 ≤ pole < 1.
         pole: f64,
     },
+    /// A lightly damped mode of unit static gain, v_k = a1·v_{k−1} + a2·v_{k−2} + (1 − a1 − a2)·u_k
+    /// (on the input side of linear dynamics it is the same as on the output side).
+    Mode {
+        /// First recursion coefficient.
+        a1: f64,
+        /// Second recursion coefficient.
+        a2: f64,
+    },
     /// v = step·round(u/step).
     Quantization {
         /// Quantization step.
@@ -122,6 +130,19 @@ impl InputMap {
                 .collect(),
             InputMap::Backlash { width } => scan(u, |s, x| play(s, x, width)),
             InputMap::Lag { pole } => scan(u, |s, x| pole * s + (1.0 - pole) * x),
+            InputMap::Mode { a1, a2 } => {
+                let gain = 1.0 - a1 - a2;
+                // At rest at the first input.
+                let rest = u.first().copied().unwrap_or(0.0);
+                let (mut v1, mut v2) = (rest, rest);
+                u.iter()
+                    .map(|&x| {
+                        let v = a1 * v1 + a2 * v2 + gain * x;
+                        (v2, v1) = (v1, v);
+                        v
+                    })
+                    .collect()
+            }
             InputMap::Quantization { step } => {
                 u.iter().map(|&x| step * (x / step).round()).collect()
             }
@@ -150,6 +171,9 @@ pub enum Exogenous {
         thresholds: Vec<f64>,
         /// Rate dependence of the thresholds (0: rate independent).
         rate_gain: f64,
+        /// Each play's departure from the input (bounded by its threshold) instead of the play:
+        /// the loop without a gain of its own, which a kept nominal's gain change cannot hide in.
+        relative: bool,
     },
     /// Slow first-order memory of the input (creep): s_k = pole·s_{k-1} + (1 − pole)·u_k.
     SlowFilter {
@@ -180,15 +204,21 @@ impl Exogenous {
             Exogenous::PlayBank {
                 thresholds,
                 rate_gain,
+                relative,
             } => thresholds
                 .iter()
                 .map(|&r| {
                     let mut prev = scaled.first().copied().unwrap_or(0.0);
-                    scan(&scaled, |st, x| {
+                    let plays = scan(&scaled, |st, x| {
                         let rate = (x - prev).abs() * s.u_scale / s.du_scale;
                         prev = x;
                         play(st, x, r * (1.0 + rate_gain * rate))
-                    })
+                    });
+                    if *relative {
+                        plays.iter().zip(&scaled).map(|(p, x)| p - x).collect()
+                    } else {
+                        plays
+                    }
                 })
                 .collect(),
             Exogenous::SlowFilter { pole } => {
@@ -230,6 +260,8 @@ pub enum Feedback {
     PlayBank {
         /// Thresholds, units of σ_y.
         thresholds: Vec<f64>,
+        /// Each play's departure from the output instead of the play (see the input bank's).
+        relative: bool,
     },
     /// All monomials of degree 2 and 3 in (y_k, y_{k-1}, v_k), scaled: a generic NARX.
     Polynomial,
@@ -252,7 +284,7 @@ impl Feedback {
         match self {
             Feedback::Cubic { .. } | Feedback::Sign { .. } => 1,
             Feedback::Stribeck { .. } => 2,
-            Feedback::PlayBank { thresholds } => thresholds.len(),
+            Feedback::PlayBank { thresholds, .. } => thresholds.len(),
             Feedback::Polynomial => 16,
         }
     }
@@ -291,13 +323,17 @@ impl Feedback {
                 out.push(sg);
                 out.push(sg * (-(x / vs) * (x / vs)).exp());
             }
-            Feedback::PlayBank { thresholds } => {
+            Feedback::PlayBank {
+                thresholds,
+                relative,
+            } => {
                 if !st.started {
                     st.plays.iter_mut().for_each(|p| *p = yc);
                 }
+                let base = if *relative { yc } else { 0.0 };
                 for (p, &r) in st.plays.iter_mut().zip(thresholds) {
                     *p = play(*p, yc, r);
-                    out.push(*p);
+                    out.push(*p - base);
                 }
             }
             Feedback::Polynomial => {
@@ -362,6 +398,14 @@ pub struct Structure {
     pub output: OutputMap,
     /// Constant term (an offset the nominal may lack).
     pub bias: bool,
+    /// Fixed input taps (a kept nominal's) that the input-derived extra signals pass through,
+    /// one coefficient each: the effect then reaches the output the way the input does
+    /// (`None`: each signal has its own `nb` taps).
+    pub shared_taps: Option<Vec<f64>>,
+    /// Free runs start from the initial state fitted to the record's first samples (see
+    /// [`Model::simulate`]): a kept nominal's coefficients cannot absorb a start off the
+    /// machine's state the way refitted ones do (`false`: from the straight line alone).
+    pub estimated_start: bool,
 }
 
 impl Structure {
@@ -376,6 +420,8 @@ impl Structure {
             feedback: None,
             output: OutputMap::Identity,
             bias: true,
+            shared_taps: None,
+            estimated_start: false,
         }
     }
 
@@ -387,9 +433,25 @@ impl Structure {
             + self
                 .exogenous
                 .iter()
-                .map(|e| e.width() * if e.tapped() { self.nb } else { 1 })
+                .map(|e| {
+                    e.width()
+                        * if e.tapped() {
+                            self.taps_per_signal()
+                        } else {
+                            1
+                        }
+                })
                 .sum::<usize>()
             + usize::from(self.bias)
+    }
+
+    /// Coefficients of each input-derived extra signal: one through shared taps, else `nb`.
+    fn taps_per_signal(&self) -> usize {
+        if self.shared_taps.is_some() {
+            1
+        } else {
+            self.nb
+        }
     }
 
     /// First sample index whose regressors are all defined.
@@ -458,7 +520,7 @@ pub struct Model {
     /// Its structure.
     pub structure: Structure,
     /// Coefficients in regressor order: a, b, feedback features by lag, exogenous (by input tap
-    /// when input-derived), bias.
+    /// when input-derived and the taps are not shared), bias.
     pub theta: Vec<f64>,
     /// Scales of the training data.
     pub scales: Scales,
@@ -506,8 +568,10 @@ impl Structure {
         }
         for (tapped, e) in &sig.exo {
             if *tapped {
-                for j in 0..self.nb {
-                    row.push(e[k - self.delay - j]);
+                let tap = |j: usize| e[k - self.delay - j];
+                match &self.shared_taps {
+                    Some(taps) => row.push(taps.iter().enumerate().map(|(j, b)| b * tap(j)).sum()),
+                    None => row.extend((0..self.nb).map(tap)),
                 }
             } else {
                 row.push(e[k]);
@@ -523,7 +587,9 @@ impl Structure {
     /// by 1/A (a Steiglitz–McBride pass towards the output-error fit). With `simulated`, the
     /// output lags and features come from that free run instead (a pseudo-linear regression
     /// pass; with both, the regressors are the output-error gradient). Rows before `from` are
-    /// left out.
+    /// left out. The leading coefficients are held at `kept` (empty: every one is fitted; their
+    /// standard deviations are then 0).
+    #[allow(clippy::too_many_arguments)]
     fn least_squares(
         &self,
         rec: &Record,
@@ -532,6 +598,7 @@ impl Structure {
         prefilter: Option<&[f64]>,
         simulated: Option<&[f64]>,
         from: usize,
+        kept: &[f64],
     ) -> Option<LsFit> {
         let mut sig = self.signals(rec, s);
         let n = rec.len();
@@ -571,20 +638,25 @@ impl Structure {
             })
             .collect();
         let rows = used.len();
-        if rows <= p {
+        let m = kept.len();
+        if rows <= p || m > p {
             return None;
         }
-        let mut x = DMatrix::<f64>::zeros(rows, p);
-        let t = DVector::from_iterator(rows, used.iter().map(|&k| target[k]));
+        let mut x = DMatrix::<f64>::zeros(rows, p - m);
+        let mut t = DVector::from_iterator(rows, used.iter().map(|&k| target[k]));
         for (r, &k) in used.iter().enumerate() {
             self.row(k, history, &sig, &feats, &mut row);
-            for (i, v) in row.iter().enumerate() {
-                x[(r, i)] = *v;
+            t[r] -= row.iter().zip(kept).map(|(v, c)| v * c).sum::<f64>();
+            for (i, v) in row.iter().enumerate().skip(m) {
+                x[(r, i - m)] = *v;
             }
         }
-        let (theta, cov_diag, rss) = solve_scaled(x, &t)?;
-        let sigma2 = rss / (rows - p) as f64;
-        let std = cov_diag.iter().map(|c| (sigma2 * c).sqrt()).collect();
+        let (free, cov_diag, rss) = solve_scaled(x, &t)?;
+        let sigma2 = rss / (rows - (p - m)) as f64;
+        let theta = kept.iter().copied().chain(free).collect();
+        let std = std::iter::repeat_n(0.0, m)
+            .chain(cov_diag.iter().map(|c| (sigma2 * c).sqrt()))
+            .collect();
         Some(LsFit { theta, std })
     }
 
@@ -615,7 +687,63 @@ impl Structure {
             Some(&a),
             Some(simulated),
             burn_in(rec.len()),
+            &[],
         )
+    }
+
+    /// One Gauss–Newton step on the free-run error of `theta` (free run `simulated` over `rec`)
+    /// for its coefficients after the leading `kept`, which stay as they are: with the poles
+    /// kept, the sensitivity of the run to each free coefficient is its regressor passed through
+    /// the poles from the first simulated sample (exact for input-derived terms and the offset;
+    /// the output features' own dependence on the run is left out).
+    fn gauss_newton_kept(
+        &self,
+        rec: &Record,
+        s: &Scales,
+        theta: &[f64],
+        simulated: &[f64],
+        kept: usize,
+    ) -> Option<LsFit> {
+        let sig = self.signals(rec, s);
+        let n = rec.len().min(simulated.len());
+        let p = self.n_coefficients();
+        if kept < self.na || kept >= p || theta.len() != p {
+            return None;
+        }
+        let free = p - kept;
+        let mut feats = FeatureTrack::new(self, n);
+        for k in 0..n {
+            feats.push(simulated[k], simulated[k.saturating_sub(1)], sig.v[k], s);
+        }
+        let start = self.start().min(n);
+        let mut sensitivity = vec![0.0; n * free];
+        let mut row = Vec::with_capacity(p);
+        for k in start..n {
+            self.row(k, simulated, &sig, &feats, &mut row);
+            for j in 0..free {
+                let carried: f64 = (1..=self.na.min(k - start))
+                    .map(|i| theta[i - 1] * sensitivity[(k - i) * free + j])
+                    .sum();
+                sensitivity[k * free + j] = row[kept + j] + carried;
+            }
+        }
+        let used: Vec<usize> = (burn_in(n).max(start)..n).collect();
+        if used.len() <= free {
+            return None;
+        }
+        let x = DMatrix::from_fn(used.len(), free, |r, j| sensitivity[used[r] * free + j]);
+        let e = DVector::from_iterator(used.len(), used.iter().map(|&k| rec.y[k] - simulated[k]));
+        let (step, cov_diag, rss) = solve_scaled(x, &e)?;
+        let sigma2 = rss / (used.len() - free) as f64;
+        let theta = theta[..kept]
+            .iter()
+            .copied()
+            .chain(theta[kept..].iter().zip(&step).map(|(t, d)| t + d))
+            .collect();
+        let std = std::iter::repeat_n(0.0, kept)
+            .chain(cov_diag.iter().map(|c| (sigma2 * c).sqrt()))
+            .collect();
+        Some(LsFit { theta, std })
     }
 }
 
@@ -682,15 +810,86 @@ fn denominator(a: &[f64]) -> Vec<f64> {
 const DIVERGED_SCALES: f64 = 1e3;
 
 impl Model {
-    /// Free-run simulation over `rec` (the first samples, the initial condition, are the
-    /// straight line that fits the measured output there). `None` when the run diverges.
+    /// Free-run simulation over `rec` from the straight line that fits the measured output's
+    /// first samples, or, with [`Structure::estimated_start`], from the initial state that best
+    /// fits the record's first [`burn_in`] samples (see [`Model::initial_state`]). `None` when
+    /// the run diverges.
     pub fn simulate(&self, rec: &Record) -> Option<Vec<f64>> {
         let st = &self.structure;
+        let sig = st.signals(rec, &self.scales);
+        let start = st.start().min(rec.len());
+        let mut initial = initial_condition(&rec.y[..start]);
+        let mut first = self.run(rec, &sig, &initial)?;
+        let correction = if st.estimated_start {
+            self.initial_state(rec, &first, start)
+        } else {
+            None
+        };
+        let Some(correction) = correction else {
+            return Some(self.read(first, start));
+        };
+        if st.feedback.is_none() && !matches!(st.output, OutputMap::Clip { .. }) {
+            // Linear in its initial values: the corrected run is the first one plus the poles'
+            // free response to the correction.
+            let na = st.na;
+            let a = &self.theta[..na];
+            let mut h = vec![0.0; first.len()];
+            h[start - na..start].copy_from_slice(&correction);
+            for (y, c) in first[start - na..start].iter_mut().zip(&correction) {
+                *y += c;
+            }
+            for k in start..h.len() {
+                h[k] = (1..=na).map(|j| a[j - 1] * h[k - j]).sum();
+                first[k] += h[k];
+            }
+            return Some(self.read(first, start));
+        }
+        for (y, c) in initial[start - st.na..].iter_mut().zip(correction) {
+            *y += c;
+        }
+        let run = self.run(rec, &sig, &initial).unwrap_or(first);
+        Some(self.read(run, start))
+    }
+
+    /// The correction of the last `na` initial values that best fits, by least squares, the
+    /// free run `run` (from the straight-line start) to the measured output over the record's
+    /// first [`burn_in`] samples: the poles' free response to each initial value is the basis.
+    /// A straight line through a few noisy samples starts the slow modes of a finely sampled
+    /// model off the machine's state, and their transient outlasts the burn-in; an initial
+    /// state estimated from the data is the output-error practice. `None` when there is too
+    /// little record for it.
+    fn initial_state(&self, rec: &Record, run: &[f64], start: usize) -> Option<Vec<f64>> {
+        let na = self.structure.na;
+        let window = burn_in(rec.len()).min(run.len());
+        if na == 0 || start < na || window <= start + 2 * na {
+            return None;
+        }
+        let a = &self.theta[..na];
+        let rows = window - start;
+        let basis = DMatrix::from_fn(rows, na, |_, _| 0.0);
+        let mut basis = basis;
+        for i in 0..na {
+            // Free response to a unit change of initial value `start − na + i`.
+            let mut h = vec![0.0; window];
+            h[start - na + i] = 1.0;
+            for k in start..window {
+                h[k] = (1..=na).map(|j| a[j - 1] * h[k - j]).sum();
+                basis[(k - start, i)] = h[k];
+            }
+        }
+        let e = DVector::from_iterator(rows, (start..window).map(|k| rec.y[k] - run[k]));
+        let (correction, _, _) = solve_scaled(basis, &e)?;
+        Some(correction)
+    }
+
+    /// The free run over the signals `sig` of `rec` from the initial values `initial` (the
+    /// state that feeds back: unrounded), or `None` when it diverges.
+    fn run(&self, rec: &Record, sig: &Signals, initial: &[f64]) -> Option<Vec<f64>> {
+        let st = &self.structure;
         let s = &self.scales;
-        let sig = st.signals(rec, s);
         let n = rec.len();
-        let start = st.start().min(n);
-        let mut y = initial_condition(&rec.y[..start]);
+        let start = initial.len();
+        let mut y = initial.to_vec();
         y.reserve(n - start);
         let mut feats = FeatureTrack::new(st, n);
         for k in 0..start {
@@ -699,7 +898,7 @@ impl Model {
         let mut row = Vec::with_capacity(self.theta.len());
         let limit = DIVERGED_SCALES * s.y_scale;
         for k in start..n {
-            st.row(k, &y, &sig, &feats, &mut row);
+            st.row(k, &y, sig, &feats, &mut row);
             let mut yk: f64 = row.iter().zip(&self.theta).map(|(r, t)| r * t).sum();
             if let OutputMap::Clip { lo, hi } = st.output {
                 yk = yk.clamp(lo, hi);
@@ -710,12 +909,18 @@ impl Model {
             y.push(yk);
             feats.push(yk, y[k - 1], sig.v[k], s);
         }
-        if let OutputMap::Quantize { step, offset } = st.output {
+        Some(y)
+    }
+
+    /// What the sensor reads of the run `y` (rounded to its lattice after `start`, when the
+    /// output map quantizes).
+    fn read(&self, mut y: Vec<f64>, start: usize) -> Vec<f64> {
+        if let OutputMap::Quantize { step, offset } = self.structure.output {
             for v in &mut y[start..] {
                 *v = offset + step * ((*v - offset) / step).round();
             }
         }
-        Some(y)
+        y
     }
 
     /// Free-run RMS error over `rec` once the initial condition's transient is over (after
@@ -790,21 +995,23 @@ pub fn fit(
     scales: &Scales,
     passes: usize,
 ) -> Option<Fitted> {
-    fit_from(structure, train, scales, passes, None)
+    fit_from(structure, train, scales, passes, None, &[])
 }
 
 /// [`fit`], its first Steiglitz–McBride pass filtered by the poles `start` (output recursion
 /// coefficients `a_i`, e.g. a nominal's) instead of the equation-error fit's: the equation-error
 /// fit of finely sampled, lightly damped dynamics read through a coarse sensor is far from the
-/// output-error one, and the passes from it may not get there.
+/// output-error one, and the passes from it may not get there. The leading coefficients are held
+/// at `kept` throughout (empty: all are fitted).
 pub fn fit_from(
     structure: &Structure,
     train: &Record,
     scales: &Scales,
     passes: usize,
     start: Option<&[f64]>,
+    kept: &[f64],
 ) -> Option<Fitted> {
-    let ls = structure.least_squares(train, scales, &train.y, None, None, 0)?;
+    let ls = structure.least_squares(train, scales, &train.y, None, None, 0, kept)?;
     let mut best = Fitted {
         model: Model {
             structure: structure.clone(),
@@ -825,9 +1032,10 @@ pub fn fit_from(
             _ => denominator(&theta[..structure.na]),
         };
         let steps = [
-            structure.least_squares(train, scales, &train.y, Some(&a), None, 0),
-            sim.as_deref()
-                .and_then(|h| structure.least_squares(train, scales, &train.y, None, Some(h), 0)),
+            structure.least_squares(train, scales, &train.y, Some(&a), None, 0, kept),
+            sim.as_deref().and_then(|h| {
+                structure.least_squares(train, scales, &train.y, None, Some(h), 0, kept)
+            }),
         ];
         let mut pass_best: Option<(Fitted, Option<Vec<f64>>)> = None;
         for ls in steps.into_iter().flatten() {
@@ -858,7 +1066,7 @@ pub fn fit_from(
             best = fitted;
         }
     }
-    refine_output_error(&mut best, train, gauss_newton_steps(passes));
+    refine_output_error(&mut best, train, gauss_newton_steps(passes), kept.len());
     Some(best)
 }
 
@@ -876,8 +1084,9 @@ const STEP_HALVINGS: usize = 4;
 const GAUSS_NEWTON_TOLERANCE: f64 = 1e-4;
 
 /// Up to `steps` damped Gauss–Newton steps on the free-run training error of `best` (each full
-/// step halved until the error falls); `best` keeps the lowest error reached.
-fn refine_output_error(best: &mut Fitted, train: &Record, steps: usize) {
+/// step halved until the error falls); `best` keeps the lowest error reached and its leading
+/// `kept` coefficients.
+fn refine_output_error(best: &mut Fitted, train: &Record, steps: usize, kept: usize) {
     let structure = best.model.structure.clone();
     let scales = best.model.scales;
     // The free run of `best`, carried from the step that accepted it.
@@ -886,7 +1095,12 @@ fn refine_output_error(best: &mut Fitted, train: &Record, steps: usize) {
         let Some(current) = run.take() else {
             return;
         };
-        let Some(ls) = structure.gauss_newton(train, &scales, &best.model.theta, &current) else {
+        let step = if kept > 0 {
+            structure.gauss_newton_kept(train, &scales, &best.model.theta, &current, kept)
+        } else {
+            structure.gauss_newton(train, &scales, &best.model.theta, &current)
+        };
+        let Some(ls) = step else {
             return;
         };
         let mut step = 1.0;
