@@ -105,10 +105,15 @@ impl Context {
         ctx
     }
 
+    /// Whether the fits keep the nominal's coefficients (see [`Context::kept`]).
+    pub fn keeps_nominal(&self) -> bool {
+        !self.kept.is_empty()
+    }
+
     /// Fit `structure` on `train` with `passes` refinement passes, from the nominal's poles (with
     /// its coefficients kept, a structure of other orders than the nominal's cannot be fitted).
     fn fit(&self, structure: &Structure, train: &Record, passes: usize) -> Option<Fitted> {
-        if !self.kept.is_empty() && (structure.na, structure.nb) != (self.base.na, self.base.nb) {
+        if self.keeps_nominal() && (structure.na, structure.nb) != (self.base.na, self.base.nb) {
             return None;
         }
         fit_from(
@@ -276,9 +281,8 @@ impl Augmentation for Effect {
         let du = (u1 - u0).max(1e-300);
         let dy = (y1 - y0).max(1e-300);
         let fb_lags = s.nb.clamp(1, 2);
-        if !ctx.kept.is_empty() {
-            s.shared_taps = Some(ctx.kept[s.na..].to_vec());
-            s.estimated_start = true;
+        if ctx.keeps_nominal() {
+            s.kept_taps = Some(ctx.kept[s.na..].to_vec());
         }
         match self {
             Effect::Delay => s.delay += variant + 1,
@@ -337,13 +341,13 @@ impl Augmentation for Effect {
                     s.exogenous.push(Exogenous::PlayBank {
                         thresholds: bank,
                         rate_gain: p.get(1).map_or(0.0, |g| 4.0 * g),
-                        relative: !ctx.kept.is_empty(),
+                        relative: ctx.keeps_nominal(),
                     });
                 } else {
                     s.feedback = Some((
                         Feedback::PlayBank {
                             thresholds: bank,
-                            relative: !ctx.kept.is_empty(),
+                            relative: ctx.keeps_nominal(),
                         },
                         fb_lags,
                     ));
@@ -352,7 +356,7 @@ impl Augmentation for Effect {
             Effect::Creep => s.exogenous.push(Exogenous::SlowFilter {
                 pole: pole(log_span(p[0], 20.0, 20_000.0)),
             }),
-            Effect::Resonance if !ctx.kept.is_empty() => {
+            Effect::Resonance if ctx.keeps_nominal() => {
                 // Cycles per sample and damping ratio, log-spaced.
                 let w = std::f64::consts::TAU * log_span(p[0], 2e-3, 0.4);
                 let zeta = log_span(p[1], 5e-3, RESONANCE_MAX_DAMPING);
@@ -600,7 +604,7 @@ const SIMPLEX_EVALS: usize = 16;
 /// training error (fits with one refinement pass), a simplex search from the best seed, then the final
 /// fit with full refinement.
 pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<EffectFit> {
-    let dims = effect.dims(!ctx.kept.is_empty());
+    let dims = effect.dims(ctx.keeps_nominal());
     let seeds: Vec<Vec<f64>> = match dims {
         0 => vec![vec![]],
         1 => [0.05, 0.25, 0.5, 0.75, 0.95]
@@ -649,14 +653,14 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
             + usize::from(effect == Effect::Delay),
         params,
         fitted,
-        nominal_kept: !ctx.kept.is_empty(),
+        nominal_kept: ctx.keeps_nominal(),
     })
 }
 
 /// Whether `effect` can be added on top of `ctx`'s base without taking a place the base already
 /// fills (its input map, its output map, its output-history feature), in every variant.
 pub fn composes(effect: Effect, ctx: &Context) -> bool {
-    let p = vec![0.5; effect.dims(!ctx.kept.is_empty())];
+    let p = vec![0.5; effect.dims(ctx.keeps_nominal())];
     let b = &ctx.base;
     (0..effect.variants().len()).all(|v| {
         let s = effect.build(ctx, &p, v);

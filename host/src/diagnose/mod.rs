@@ -328,8 +328,8 @@ pub fn diagnose(
         let after = hold_rms(&f.fitted.model);
         let cand = Candidate {
             effect: f.effect.name().into(),
-            variant: f.variant.clone(),
-            params: f.params.clone(),
+            variant: f.variant,
+            params: f.params,
             holdout_rms_after: after,
             reduction: reduction(before, after),
             delta_bic: bic(f.fitted.train_rms, train.len(), f.n_params) - nominal_bic,
@@ -338,15 +338,7 @@ pub fn diagnose(
             confidence: 0.0,
             evidence: location_before.evidence(f.effect),
         };
-        // One candidate per effect: kept-nominal when it does about as well as the refit.
-        let preferred = |a: &Candidate, b: &Candidate| {
-            let within = |x: &Candidate, y: &Candidate| {
-                x.nominal_kept
-                    && !y.nominal_kept
-                    && x.holdout_rms_after <= (1.0 + KEPT_TOLERANCE) * y.holdout_rms_after
-            };
-            within(a, b) || (!within(b, a) && a.holdout_rms_after < b.holdout_rms_after)
-        };
+        // One candidate per effect.
         match scored.iter_mut().find(|(c, _)| c.effect == cand.effect) {
             Some(slot) => {
                 if preferred(&cand, &slot.0) {
@@ -509,6 +501,17 @@ fn second_effect(
         })
 }
 
+/// Whether candidate `a` of an effect is preferred to its other fit `b`: the one on the nominal
+/// as given when it does within [`KEPT_TOLERANCE`] as well, else the lower held-out RMS.
+fn preferred(a: &Candidate, b: &Candidate) -> bool {
+    let within = |x: &Candidate, y: &Candidate| {
+        x.nominal_kept
+            && !y.nominal_kept
+            && x.holdout_rms_after <= (1.0 + KEPT_TOLERANCE) * y.holdout_rms_after
+    };
+    within(a, b) || (!within(b, a) && a.holdout_rms_after < b.holdout_rms_after)
+}
+
 /// Best first by held-out RMS; a simpler candidate within [`PARSIMONY_TOLERANCE`] of a more
 /// complex one ahead of it moves up (nested effects: Coulomb in Stribeck, hysteresis in its
 /// rate-dependent form).
@@ -554,7 +557,8 @@ fn decide(
     white: bool,
 ) -> Verdict {
     let flex_red = reduction(before, flex_rms).max(0.0);
-    // The nominal as given with one effect, as good as any refit: the simpler explanation.
+    // The nominal as given with one effect, as good as every candidate and the recalibration:
+    // the simpler explanation.
     let refit_best = scored
         .iter()
         .map(|c| c.0.holdout_rms_after)

@@ -398,14 +398,13 @@ pub struct Structure {
     pub output: OutputMap,
     /// Constant term (an offset the nominal may lack).
     pub bias: bool,
-    /// Fixed input taps (a kept nominal's) that the input-derived extra signals pass through,
-    /// one coefficient each: the effect then reaches the output the way the input does
-    /// (`None`: each signal has its own `nb` taps).
-    pub shared_taps: Option<Vec<f64>>,
-    /// Free runs start from the initial state fitted to the record's first samples (see
-    /// [`Model::simulate`]): a kept nominal's coefficients cannot absorb a start off the
-    /// machine's state the way refitted ones do (`false`: from the straight line alone).
-    pub estimated_start: bool,
+    /// A kept nominal's input taps (`None`: the coefficients are all fitted). The input-derived
+    /// extra signals pass through them, one coefficient each, so that the effect reaches the
+    /// output the way the input does (else each signal has its own `nb` taps); and free runs
+    /// start from the initial state fitted to the record's first samples (see
+    /// [`Model::simulate`]), since kept coefficients cannot absorb a start off the machine's
+    /// state the way refitted ones do.
+    pub kept_taps: Option<Vec<f64>>,
 }
 
 impl Structure {
@@ -420,8 +419,7 @@ impl Structure {
             feedback: None,
             output: OutputMap::Identity,
             bias: true,
-            shared_taps: None,
-            estimated_start: false,
+            kept_taps: None,
         }
     }
 
@@ -445,9 +443,9 @@ impl Structure {
             + usize::from(self.bias)
     }
 
-    /// Coefficients of each input-derived extra signal: one through shared taps, else `nb`.
+    /// Coefficients of each input-derived extra signal: one through kept taps, else `nb`.
     fn taps_per_signal(&self) -> usize {
-        if self.shared_taps.is_some() {
+        if self.kept_taps.is_some() {
             1
         } else {
             self.nb
@@ -520,7 +518,7 @@ pub struct Model {
     /// Its structure.
     pub structure: Structure,
     /// Coefficients in regressor order: a, b, feedback features by lag, exogenous (by input tap
-    /// when input-derived and the taps are not shared), bias.
+    /// when input-derived and the taps are not kept), bias.
     pub theta: Vec<f64>,
     /// Scales of the training data.
     pub scales: Scales,
@@ -533,6 +531,26 @@ pub struct LsFit {
     pub theta: Vec<f64>,
     /// Their standard deviations (from the residual variance and (XᵀX)⁻¹).
     pub std: Vec<f64>,
+}
+
+impl LsFit {
+    /// The coefficients `kept` (standard deviation 0) followed by `free`, fitted on `rows` rows
+    /// with residual sum of squares `rss` and (XᵀX)⁺ diagonal `cov_diag`.
+    fn kept_and_free(
+        kept: &[f64],
+        free: Vec<f64>,
+        cov_diag: &[f64],
+        rss: f64,
+        rows: usize,
+    ) -> LsFit {
+        let sigma2 = rss / rows.saturating_sub(free.len()).max(1) as f64;
+        LsFit {
+            theta: kept.iter().copied().chain(free).collect(),
+            std: std::iter::repeat_n(0.0, kept.len())
+                .chain(cov_diag.iter().map(|c| (sigma2 * c).sqrt()))
+                .collect(),
+        }
+    }
 }
 
 impl Structure {
@@ -569,7 +587,7 @@ impl Structure {
         for (tapped, e) in &sig.exo {
             if *tapped {
                 let tap = |j: usize| e[k - self.delay - j];
-                match &self.shared_taps {
+                match &self.kept_taps {
                     Some(taps) => row.push(taps.iter().enumerate().map(|(j, b)| b * tap(j)).sum()),
                     None => row.extend((0..self.nb).map(tap)),
                 }
@@ -652,12 +670,7 @@ impl Structure {
             }
         }
         let (free, cov_diag, rss) = solve_scaled(x, &t)?;
-        let sigma2 = rss / (rows - (p - m)) as f64;
-        let theta = kept.iter().copied().chain(free).collect();
-        let std = std::iter::repeat_n(0.0, m)
-            .chain(cov_diag.iter().map(|c| (sigma2 * c).sqrt()))
-            .collect();
-        Some(LsFit { theta, std })
+        Some(LsFit::kept_and_free(kept, free, &cov_diag, rss, rows))
     }
 
     /// One Gauss–Newton step on the free-run (output-error) criterion from `theta`, whose free
@@ -734,16 +747,18 @@ impl Structure {
         let x = DMatrix::from_fn(used.len(), free, |r, j| sensitivity[used[r] * free + j]);
         let e = DVector::from_iterator(used.len(), used.iter().map(|&k| rec.y[k] - simulated[k]));
         let (step, cov_diag, rss) = solve_scaled(x, &e)?;
-        let sigma2 = rss / (used.len() - free) as f64;
-        let theta = theta[..kept]
+        let stepped = theta[kept..]
             .iter()
-            .copied()
-            .chain(theta[kept..].iter().zip(&step).map(|(t, d)| t + d))
+            .zip(&step)
+            .map(|(t, d)| t + d)
             .collect();
-        let std = std::iter::repeat_n(0.0, kept)
-            .chain(cov_diag.iter().map(|c| (sigma2 * c).sqrt()))
-            .collect();
-        Some(LsFit { theta, std })
+        Some(LsFit::kept_and_free(
+            &theta[..kept],
+            stepped,
+            &cov_diag,
+            rss,
+            used.len(),
+        ))
     }
 }
 
@@ -811,7 +826,7 @@ const DIVERGED_SCALES: f64 = 1e3;
 
 impl Model {
     /// Free-run simulation over `rec` from the straight line that fits the measured output's
-    /// first samples, or, with [`Structure::estimated_start`], from the initial state that best
+    /// first samples, or, with [`Structure::kept_taps`], from the initial state that best
     /// fits the record's first [`burn_in`] samples (see [`Model::initial_state`]). `None` when
     /// the run diverges.
     pub fn simulate(&self, rec: &Record) -> Option<Vec<f64>> {
@@ -820,7 +835,7 @@ impl Model {
         let start = st.start().min(rec.len());
         let mut initial = initial_condition(&rec.y[..start]);
         let mut first = self.run(rec, &sig, &initial)?;
-        let correction = if st.estimated_start {
+        let correction = if st.kept_taps.is_some() {
             self.initial_state(rec, &first, start)
         } else {
             None
@@ -831,16 +846,9 @@ impl Model {
         if st.feedback.is_none() && !matches!(st.output, OutputMap::Clip { .. }) {
             // Linear in its initial values: the corrected run is the first one plus the poles'
             // free response to the correction.
-            let na = st.na;
-            let a = &self.theta[..na];
-            let mut h = vec![0.0; first.len()];
-            h[start - na..start].copy_from_slice(&correction);
-            for (y, c) in first[start - na..start].iter_mut().zip(&correction) {
-                *y += c;
-            }
-            for k in start..h.len() {
-                h[k] = (1..=na).map(|j| a[j - 1] * h[k - j]).sum();
-                first[k] += h[k];
+            let h = free_response(&self.theta[..st.na], &correction, start, first.len());
+            for (y, d) in first.iter_mut().zip(&h) {
+                *y += d;
             }
             return Some(self.read(first, start));
         }
@@ -864,18 +872,14 @@ impl Model {
         if na == 0 || start < na || window <= start + 2 * na {
             return None;
         }
-        let a = &self.theta[..na];
         let rows = window - start;
-        let basis = DMatrix::from_fn(rows, na, |_, _| 0.0);
-        let mut basis = basis;
+        let mut basis = DMatrix::<f64>::zeros(rows, na);
         for i in 0..na {
             // Free response to a unit change of initial value `start − na + i`.
-            let mut h = vec![0.0; window];
-            h[start - na + i] = 1.0;
-            for k in start..window {
-                h[k] = (1..=na).map(|j| a[j - 1] * h[k - j]).sum();
-                basis[(k - start, i)] = h[k];
-            }
+            let mut unit = vec![0.0; na];
+            unit[i] = 1.0;
+            let h = free_response(&self.theta[..na], &unit, start, window);
+            basis.column_mut(i).copy_from_slice(&h[start..]);
         }
         let e = DVector::from_iterator(rows, (start..window).map(|k| rec.y[k] - run[k]));
         let (correction, _, _) = solve_scaled(basis, &e)?;
@@ -929,6 +933,18 @@ impl Model {
         self.simulate(rec)
             .map_or(f64::INFINITY, |sim| settled_rms(&sim, &rec.y))
     }
+}
+
+/// The free response over `len` samples of the output recursion `ŷ_k = Σ aᵢ ŷ_{k−i}` whose last
+/// `a.len()` initial values, just before `start`, are `initial` (zero before them).
+fn free_response(a: &[f64], initial: &[f64], start: usize, len: usize) -> Vec<f64> {
+    let na = a.len();
+    let mut h = vec![0.0; len];
+    h[start - na..start].copy_from_slice(initial);
+    for k in start..len {
+        h[k] = (1..=na).map(|j| a[j - 1] * h[k - j]).sum();
+    }
+    h
 }
 
 /// The straight line that fits `y` (least squares), at its samples: the free run's initial
