@@ -21,9 +21,9 @@ pub struct Table(pub [[f64; BINS]; KINDS]);
 /// The table measured by the full suite (`cargo run --release -- diagnose-suite`, 198 cases,
 /// 2026-12-17; its "calibration table" line).
 pub const SUITE: Table = Table([
-    [0.886, 0.886, 0.878, 0.899, 0.947],
-    [0.704, 0.704, 0.469, 0.704, 0.746],
-    [0.200, 0.200, 0.200, 0.200, 0.080],
+    [0.896, 0.896, 0.886, 0.904, 0.958],
+    [0.826, 0.551, 0.826, 0.826, 0.893],
+    [0.333, 0.333, 0.333, 0.333, 0.222],
     [0.938, 0.938, 0.991, 0.938, 0.969],
 ]);
 

@@ -57,6 +57,9 @@ pub struct Context {
     /// The lattice (step, a point on it) the measured output lies on, when it is read by a
     /// quantizing sensor (see [`output_lattice`]).
     pub y_lattice: Option<(f64, f64)>,
+    /// A coarser quantizing stage (step, a point on its lattice) before that reading, when the
+    /// record occupies only the reading's levels such a stage reaches (see [`coarse_stage`]).
+    pub y_coarse: Option<(f64, f64)>,
     /// The nominal's output recursion coefficients `a_i` (`ŷ_k = Σ a_i ŷ_{k−i} + …`): every fit
     /// starts its Steiglitz–McBride passes from the nominal's poles (empty: from the
     /// equation-error fit alone).
@@ -78,13 +81,15 @@ impl Context {
     pub fn new(base: Structure, train: &Record, scales: Scales) -> Context {
         let mut base = base;
         base.bias = true;
+        let (lattice, coarse) = reading_lattice(&train.y);
         Context {
             base,
             scales,
             u_range: range(&train.u),
             y_range: range(&train.y),
             dt_s: train.dt_s,
-            y_lattice: output_lattice(&train.y),
+            y_lattice: lattice,
+            y_coarse: coarse,
             nominal_poles: Vec::new(),
             kept: Vec::new(),
         }
@@ -207,6 +212,185 @@ pub fn output_lattice(y: &[f64]) -> Option<(f64, f64)> {
         })
 }
 
+/// A lattice `offset + k·step`: (step, offset), unit of y.
+pub type Lattice = (f64, f64);
+
+/// The unit every difference of `y`'s values is a whole multiple of (the exact count of a
+/// digital reading, whatever coarser lattice its levels keep to), or `None` when the values
+/// are not exact multiples of one unit.
+fn exact_unit(y: &[f64]) -> Option<f64> {
+    let (lo, hi) = range(y);
+    let tol = 1e-9 * lo.abs().max(hi.abs()).max(f64::MIN_POSITIVE);
+    let mut values = y.to_vec();
+    values.sort_by(f64::total_cmp);
+    values.dedup_by(|a, b| (*a - *b).abs() <= tol);
+    let gcd = |mut a: f64, mut b: f64| {
+        while b > tol {
+            let r = a % b;
+            (a, b) = (b, if b - r <= tol { 0.0 } else { r });
+        }
+        a
+    };
+    let unit = values.windows(2).map(|w| w[1] - w[0]).reduce(gcd)?;
+    (unit > 1e3 * tol).then_some(unit)
+}
+
+/// The reading's lattice of `y` and a coarser stage before it: the lattice [`output_lattice`]
+/// finds, or the finer exact unit of the values when the found lattice is itself a coarser
+/// stage of that unit (every level of the stage read on the unit's lattice).
+pub fn reading_lattice(y: &[f64]) -> (Option<Lattice>, Option<Lattice>) {
+    let Some(found) = output_lattice(y) else {
+        return (None, None);
+    };
+    let finer = exact_unit(y)
+        .filter(|&unit| unit * COARSE_MIN_RATIO < found.0)
+        .and_then(|unit| {
+            let reading = (unit, y[0]);
+            coarse_stage(y, reading).map(|stage| (reading, stage))
+        });
+    match finer {
+        Some((reading, stage)) => (Some(reading), Some(stage)),
+        None => (Some(found), coarse_stage(y, found)),
+    }
+}
+
+/// Fewest distinct levels of the reading a coarser stage is looked for in, and the widest span
+/// of the reading in its own counts (a finer reading is no lattice worth a stage search).
+const COARSE_MIN_LEVELS: usize = 16;
+const COARSE_MAX_COUNTS: i64 = 4096;
+
+/// Smallest coarser-stage step, in counts of the reading (a stage of nearly the reading's own
+/// resolution cannot be told from it).
+const COARSE_MIN_RATIO: f64 = 1.1;
+
+/// Slack, in counts of the reading, within which a level counts as the reading of a stage point,
+/// and the share of the occupied levels allowed to miss every stage point (noise flipping a
+/// reading across a count's edge).
+const COARSE_SLACK: f64 = 0.03;
+const COARSE_MISS_SHARE: f64 = 0.03;
+
+/// Largest share of the span's levels a coarser stage may reach (a stage that reaches nearly
+/// every level is the reading itself).
+const COARSE_MAX_REACH: f64 = 0.95;
+
+/// Rounds of the offset-then-step refinement of a found stage.
+const COARSE_REFINEMENTS: usize = 3;
+
+/// Reachable levels one occupied level outside a stage's reach weighs as.
+const COARSE_MISS_COST: usize = 5;
+
+/// Levels probed before a stage candidate is checked against every level.
+const COARSE_PROBES: usize = 64;
+
+/// A coarser quantizing stage before the reading `(step, offset)` of `y`: the lattice
+/// `coarse_offset + j·coarse_step` (unit of y) whose points, each rounded to the reading, are
+/// the only levels the record occupies, or `None` (every level of the reading in its range is
+/// reached, as a smooth signal read by that sensor alone does).
+///
+/// The stage's step starts from the occupied share of the reading's levels (one level in r is
+/// reached when the stage's step is r counts), is searched around it and over the offset on a
+/// grid fine enough that the span's top level is placed within the slack, and is refined to the
+/// middle of what every level's reading allows.
+pub fn coarse_stage(y: &[f64], (step, offset): (f64, f64)) -> Option<(f64, f64)> {
+    let mut counts: BTreeMap<i64, usize> = BTreeMap::new();
+    for v in y {
+        *counts
+            .entry(((v - offset) / step).round() as i64)
+            .or_default() += 1;
+    }
+    let levels: Vec<f64> = counts.keys().map(|&k| k as f64).collect();
+    let (first, last) = (*counts.keys().next()?, *counts.keys().next_back()?);
+    let span = last - first;
+    if levels.len() < COARSE_MIN_LEVELS || span > COARSE_MAX_COUNTS {
+        return None;
+    }
+    let start = (span + 1) as f64 / levels.len() as f64;
+    if start < COARSE_MIN_RATIO {
+        return None;
+    }
+    let anchor = counts
+        .iter()
+        .max_by_key(|(_, n)| **n)
+        .map(|(&k, _)| k as f64)?;
+    let misses = |r: f64, c: f64, slack: f64, at: &mut dyn Iterator<Item = f64>| {
+        at.filter(|k| {
+            let j = ((k - c) / r).round();
+            (c + j * r - k).abs() > 0.5 + slack
+        })
+        .count()
+    };
+    let stride = (levels.len() / COARSE_PROBES).max(1);
+    let allowed = |n: usize| (COARSE_MISS_SHARE * n as f64).floor() as usize;
+    let probes = levels.len().div_ceil(stride);
+    let ratio_step = COARSE_SLACK / span as f64;
+    let offsets = (1.0 / COARSE_SLACK).ceil() as usize;
+    let (lo, hi) = ((0.7 * start).max(COARSE_MIN_RATIO), 1.2 * start);
+    let mut best: Option<(usize, f64, f64)> = None;
+    let mut r = lo;
+    while r <= hi {
+        for i in 0..offsets {
+            let c = anchor + (i as f64 + 0.5) / offsets as f64 - 0.5;
+            let mut probed = levels.iter().step_by(stride).copied();
+            if misses(r, c, COARSE_SLACK, &mut probed) > allowed(probes)
+                || misses(r, c, COARSE_SLACK, &mut levels.iter().copied()) > allowed(levels.len())
+            {
+                continue;
+            }
+            // The most specific stage: the fewest of the span's levels its points read as,
+            // each occupied level none reads as counted as several.
+            let reach =
+                (span + 1) as usize - misses(r, c, 0.0, &mut (first..=last).map(|k| k as f64));
+            let score = reach + COARSE_MISS_COST * misses(r, c, 0.0, &mut levels.iter().copied());
+            if best.is_none_or(|b| score < b.0) {
+                best = Some((score, r, c));
+            }
+        }
+        r *= 1.0 + ratio_step;
+    }
+    let (score, r, c) = best?;
+    if score as f64 > COARSE_MAX_REACH * (span + 1) as f64 {
+        return None;
+    }
+    // Then the offset and the step in turn at the middle of the interval every level's
+    // reading allows (a level k of index j reads the point c + j·r within half a count); when
+    // noise leaves no common interval, the few allowed misses aside.
+    let middle = |bounds: Vec<(f64, f64)>| {
+        let (mut lower, mut upper): (Vec<f64>, Vec<f64>) = bounds.into_iter().unzip();
+        lower.sort_by(|a, b| b.total_cmp(a));
+        upper.sort_by(f64::total_cmp);
+        [0, allowed(levels.len())].into_iter().find_map(|skip| {
+            match (lower.get(skip), upper.get(skip)) {
+                (Some(&lo), Some(&hi)) if lo <= hi => Some(0.5 * (lo + hi)),
+                _ => None,
+            }
+        })
+    };
+    let (mut r, mut c) = (r, c);
+    for _ in 0..COARSE_REFINEMENTS {
+        let (r0, c0) = (r, c);
+        let index = |k: f64| ((k - c0) / r0).round();
+        c = middle(
+            levels
+                .iter()
+                .map(|&k| (k - index(k) * r - 0.5, k - index(k) * r + 0.5))
+                .collect(),
+        )
+        .unwrap_or(c);
+        r = middle(
+            levels
+                .iter()
+                .filter(|&&k| index(k) != 0.0)
+                .map(|&k| {
+                    let (a, b) = ((k - 0.5 - c) / index(k), (k + 0.5 - c) / index(k));
+                    (a.min(b), a.max(b))
+                })
+                .collect(),
+        )
+        .unwrap_or(r);
+    }
+    (r >= COARSE_MIN_RATIO).then_some((r * step, offset + c * step))
+}
+
 /// Discrete pole of a first-order lag with time constant `tau` samples.
 fn pole(tau_samples: f64) -> f64 {
     (-1.0 / tau_samples).exp()
@@ -225,9 +409,9 @@ fn thresholds(r_max: f64) -> Vec<f64> {
 
 /// How a candidate effect augments the nominal's structure.
 trait Augmentation {
-    /// Number of continuous parameters (each searched in [0, 1]), with the nominal's
-    /// coefficients `kept` or refitted.
-    fn dims(self, kept: bool) -> usize;
+    /// Number of continuous parameters (each searched in [0, 1]) in `ctx` (the nominal's
+    /// coefficients kept or refitted, the reading's lattice).
+    fn dims(self, ctx: &Context) -> usize;
     /// Discrete variants (where the effect sits, or an integer parameter).
     fn variants(self) -> Vec<&'static str>;
     /// The augmented structure for unit parameters `p` and variant `variant`.
@@ -237,9 +421,8 @@ trait Augmentation {
 }
 
 impl Augmentation for Effect {
-    /// Number of continuous parameters (each searched in [0, 1]), with the nominal's
-    /// coefficients `kept` or refitted.
-    fn dims(self, kept: bool) -> usize {
+    fn dims(self, ctx: &Context) -> usize {
+        let kept = ctx.keeps_nominal();
         match self {
             Effect::Saturation | Effect::DeadZone | Effect::RateDependentHysteresis => 2,
             // Kept, the mode's frequency and damping are searched; refitted, two more poles.
@@ -248,8 +431,9 @@ impl Augmentation for Effect {
             | Effect::Backlash
             | Effect::StribeckFriction
             | Effect::Hysteresis
-            | Effect::Creep
-            | Effect::Quantization => 1,
+            | Effect::Creep => 1,
+            // A read lattice (and its coarser stage) is found in the data; else an input step.
+            Effect::Quantization => usize::from(ctx.y_lattice.is_none()),
             Effect::Delay
             | Effect::CoulombFriction
             | Effect::Resonance
@@ -379,7 +563,15 @@ impl Augmentation for Effect {
                 s.feedback = Some((Feedback::Cubic { origin }, fb_lags))
             }
             Effect::Quantization => match ctx.y_lattice {
-                Some((step, offset)) => s.output = OutputMap::Quantize { step, offset },
+                Some((step, offset)) => {
+                    let (coarse_step, coarse_offset) = ctx.y_coarse.unwrap_or((0.0, 0.0));
+                    s.output = OutputMap::Quantize {
+                        step,
+                        offset,
+                        coarse_step,
+                        coarse_offset,
+                    }
+                }
                 None => {
                     s.input = InputMap::Quantization {
                         step: log_span(p[0], 1e-3, 0.2) * du,
@@ -496,8 +688,18 @@ impl Augmentation for Effect {
                 put("cubic_gain_std", sd);
             }
             (Effect::Quantization, InputMap::Quantization { step }, ..) => put("step", *step),
-            (Effect::Quantization, _, OutputMap::Quantize { step, .. }, ..) => {
-                put("sensor_step", *step)
+            (
+                Effect::Quantization,
+                _,
+                OutputMap::Quantize {
+                    step, coarse_step, ..
+                },
+                ..,
+            ) => {
+                put("reading_step", *step);
+                if *coarse_step > 0.0 {
+                    put("coarse_step", *coarse_step);
+                }
             }
             (Effect::Drift, ..) => {
                 let i = fitted.model.theta.len() - 2;
@@ -604,7 +806,7 @@ const SIMPLEX_EVALS: usize = 16;
 /// training error (fits with one refinement pass), a simplex search from the best seed, then the final
 /// fit with full refinement.
 pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<EffectFit> {
-    let dims = effect.dims(ctx.keeps_nominal());
+    let dims = effect.dims(ctx);
     let seeds: Vec<Vec<f64>> = match dims {
         0 => vec![vec![]],
         1 => [0.05, 0.25, 0.5, 0.75, 0.95]
@@ -634,7 +836,12 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
     let (mut e, mut p, variant) = best?;
     if dims > 0 {
         let mut f = |x: &[f64]| score(x, variant);
-        let (x, fx) = nelder_mead(&mut f, &p, 0.1, SIMPLEX_EVALS);
+        let evals = if ctx.keeps_nominal() {
+            30 * dims
+        } else {
+            SIMPLEX_EVALS
+        };
+        let (x, fx) = nelder_mead(&mut f, &p, 0.1, evals);
         if fx < e {
             (p, e) = (x, fx);
         }
@@ -660,7 +867,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
 /// Whether `effect` can be added on top of `ctx`'s base without taking a place the base already
 /// fills (its input map, its output map, its output-history feature), in every variant.
 pub fn composes(effect: Effect, ctx: &Context) -> bool {
-    let p = vec![0.5; effect.dims(ctx.keeps_nominal())];
+    let p = vec![0.5; effect.dims(ctx)];
     let b = &ctx.base;
     (0..effect.variants().len()).all(|v| {
         let s = effect.build(ctx, &p, v);
@@ -791,6 +998,46 @@ mod tests {
             prop_assert!((s - step).abs() <= 1e-3 * step, "step {s} for {step}");
             let k = (o - offset) / step;
             prop_assert!((k - k.round()).abs() <= 0.02, "offset {o} off the lattice at {offset}");
+        }
+    }
+
+    /// A smooth signal through a stage of `ratio` counts, then read on a lattice of `step`.
+    fn staged_reading(step: f64, ratio: f64, stage_offset: f64, f: f64) -> Vec<f64> {
+        let amplitude = 150.0 * step;
+        let coarse = ratio * step;
+        (0..3000)
+            .map(|k| {
+                let x =
+                    amplitude * (f * k as f64).sin() + 0.3 * amplitude * (2.7 * f * k as f64).cos();
+                let staged = stage_offset + coarse * ((x - stage_offset) / coarse).round();
+                step * (staged / step).round()
+            })
+            .collect()
+    }
+
+    proptest! {
+        // Each case searches a stage over thousands of steps and offsets.
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        /// A stage coarser than the reading is found with its step within 2 % (a single slow
+        /// sweep near a whole ratio fits either side of it), and 95 % of the samples read as
+        /// its nearest point would be.
+        #[test]
+        fn coarser_stage_before_the_reading(ratio in 1.3f64..8.0, phase in 0.0f64..1.0, f in 0.002f64..0.02) {
+            let step = 1.7e-4;
+            let y = staged_reading(step, ratio, phase * ratio * step, f);
+            let (s, o) = coarse_stage(&y, (step, 0.0)).expect("a coarser stage");
+            prop_assert!((s / step - ratio).abs() <= 0.02 * ratio, "step {} counts for {ratio}", s / step);
+            let read = |v: f64| step * ((o + s * ((v - o) / s).round()) / step).round();
+            let agree = y.iter().filter(|&&v| (read(v) - v).abs() < 0.5 * step).count();
+            prop_assert!(agree as f64 >= 0.95 * y.len() as f64, "{agree} of {} levels", y.len());
+        }
+
+        /// A smooth signal read by the sensor alone has no coarser stage.
+        #[test]
+        fn no_stage_in_a_reading_alone(f in 0.002f64..0.02) {
+            let y = staged_reading(1.7e-4, 1.0, 0.0, f);
+            prop_assert_eq!(coarse_stage(&y, (1.7e-4, 0.0)), None);
         }
     }
 

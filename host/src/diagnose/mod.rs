@@ -291,9 +291,11 @@ pub fn diagnose(
     let mut fits = fit_in_parallel(&ALL_EFFECTS, &ctx, train);
     // A coarse sensor's rounding error is not white (it is constant over a hold) but it is the
     // floor all the same: the nominal's error within the reading's resolution counts as noise.
-    let within_resolution = ctx
-        .y_lattice
-        .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt());
+    // A coarser stage before the reading is an effect, not the reading's floor.
+    let within_resolution = ctx.y_coarse.is_none()
+        && ctx
+            .y_lattice
+            .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt());
     // A user's nominal may need only the effect: each one fitted again with the nominal kept
     // (not within the reading's resolution: rounding the nominal's run to the reading would
     // pass for the fix of a gap that is only the reading's).

@@ -371,11 +371,18 @@ pub enum OutputMap {
     },
     /// The sensor reads ŷ rounded to the lattice `offset + k·step`; the unrounded value is the
     /// state that feeds back (the machine moves smoothly, only its reading is coarse).
+    ///
+    /// A coarser stage before the reading (a reduced-resolution converter or channel) first
+    /// rounds ŷ to its own lattice `coarse_offset + k·coarse_step`; a `coarse_step` of 0 is none.
     Quantize {
-        /// Resolution, unit of y.
+        /// Resolution of the reading, unit of y.
         step: f64,
-        /// A point of the lattice, unit of y.
+        /// A point of the reading's lattice, unit of y.
         offset: f64,
+        /// Resolution of the coarser stage, unit of y (0: none).
+        coarse_step: f64,
+        /// A point of the coarser stage's lattice, unit of y.
+        coarse_offset: f64,
     },
 }
 
@@ -919,9 +926,22 @@ impl Model {
     /// What the sensor reads of the run `y` (rounded to its lattice after `start`, when the
     /// output map quantizes).
     fn read(&self, mut y: Vec<f64>, start: usize) -> Vec<f64> {
-        if let OutputMap::Quantize { step, offset } = self.structure.output {
+        if let OutputMap::Quantize {
+            step,
+            offset,
+            coarse_step,
+            coarse_offset,
+        } = self.structure.output
+        {
+            let round =
+                |v: f64, step: f64, offset: f64| offset + step * ((v - offset) / step).round();
             for v in &mut y[start..] {
-                *v = offset + step * ((*v - offset) / step).round();
+                let staged = if coarse_step > 0.0 {
+                    round(*v, coarse_step, coarse_offset)
+                } else {
+                    *v
+                };
+                *v = round(staged, step, offset);
             }
         }
         y

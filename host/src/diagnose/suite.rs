@@ -433,6 +433,7 @@ fn parameter_error(case: &Case, d: &Diagnosis) -> Option<f64> {
         "dead_zone" => (0.5 * given.get("width").copied()?, got("half_width")?),
         "backlash" => (0.5 * given.get("width").copied()?, got("half_width")?),
         "drift" => (given.get("rate_per_s").copied()?, got("trend_per_s")?),
+        "quantization" => (given.get("lsb").copied()?, got("coarse_step")?),
         _ => return None,
     };
     Some(((estimate - truth) / truth).abs())
