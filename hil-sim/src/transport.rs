@@ -372,7 +372,9 @@ pub struct Corrupting<T> {
     pub sent: FaultRates,
     /// Fault probabilities of received frames.
     pub received: FaultRates,
-    rng: rand_chacha::ChaCha8Rng,
+    /// One stream per direction (sent, received): a frame's fault depends on its place in its
+    /// own direction only, not on how sends and receives interleave in wall time.
+    rng: [rand_chacha::ChaCha8Rng; 2],
     /// Sent frames corrupted so far.
     pub corrupted: u64,
     /// Frames sent before faults start (the handshake and configuration pass clean).
@@ -393,6 +395,9 @@ enum Fault {
     Duplicate,
     Delay,
 }
+
+/// Offset of the received frames' fault stream from the sent frames' seed.
+const RECEIVED_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
 
 /// Change one byte of `frame` (its delimiter excluded) without creating a delimiter.
 fn corrupt_frame(frame: &mut [u8], rng: &mut impl rand::Rng) {
@@ -444,7 +449,10 @@ impl<T: Transport> Corrupting<T> {
             rate: sent.corrupt,
             sent,
             received,
-            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+            rng: [
+                rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+                rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ RECEIVED_STREAM),
+            ],
             corrupted: 0,
             quiet_sends: 0,
             sends: 0,
@@ -469,10 +477,10 @@ impl<T: Transport> Corrupting<T> {
         self.log.clone()
     }
 
-    /// Draw the fault of one frame (at most one kind per frame).
-    fn draw(&mut self, rates: FaultRates) -> Fault {
+    /// Draw the fault of one frame (at most one kind per frame) from the stream of its direction.
+    fn draw(&mut self, rates: FaultRates, sending: bool) -> Fault {
         use rand::Rng;
-        let x: f64 = self.rng.gen();
+        let x: f64 = self.rng[usize::from(!sending)].gen();
         let mut edge = 0.0;
         for (p, fault) in [
             (rates.drop, Fault::Drop),
@@ -498,7 +506,7 @@ impl<T: Transport> Corrupting<T> {
         out: &mut Vec<Vec<u8>>,
     ) -> bool {
         let fault = if frame.len() > 1 && self.sends > self.quiet_sends {
-            self.draw(rates)
+            self.draw(rates, sending)
         } else {
             Fault::None
         };
@@ -522,7 +530,7 @@ impl<T: Transport> Corrupting<T> {
             Fault::Drop => counts.dropped += 1,
             Fault::Corrupt => {
                 let mut copy = frame.to_vec();
-                corrupt_frame(&mut copy, &mut self.rng);
+                corrupt_frame(&mut copy, &mut self.rng[usize::from(!sending)]);
                 counts.corrupted += 1;
                 if sending {
                     self.corrupted += 1;

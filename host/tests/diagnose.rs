@@ -185,3 +185,64 @@ fn breakdowns_cover_the_gap() {
                 < 1e-9 * d.gap.rms.max(1.0) + 1e-12
     );
 }
+
+/// The logarithmic creep law on the input: `per_decade` of the drive again, relaxing through one
+/// first-order element a decade of time constant (0.01 s … 10 s).
+fn creeping(u: &[f64], per_decade: f64) -> Vec<f64> {
+    let poles: Vec<f64> = [0.01, 0.1, 1.0, 10.0]
+        .iter()
+        .map(|tau: &f64| (-DT_S / tau).exp())
+        .collect();
+    let mut z = vec![0.0; poles.len()];
+    u.iter()
+        .map(|&x| {
+            for (zi, p) in z.iter_mut().zip(&poles) {
+                *zi = p * *zi + (1.0 - p) * per_decade * x;
+            }
+            x + z.iter().sum::<f64>()
+        })
+        .collect()
+}
+
+#[test]
+fn logarithmic_creep_is_named_with_its_decades() {
+    let tf = plant();
+    let u = excitation(N, 7);
+    let mut real = record(&tf, &creeping(&u, 0.05), |x| x, 0.002, 8);
+    real.u = u;
+    let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
+    assert_eq!(d.verdict.effect, "creep", "{:#?}", d.candidates);
+    let creep = &d.candidates[0];
+    assert_eq!(creep.variant, "logarithmic, an element a decade");
+    // The decades' placement is weakly identified on 4 s of steps: within a factor of 5.
+    let tau = creep.params["tau_s"];
+    assert!((0.002..0.05).contains(&tau), "{:?}", creep.params);
+    assert!(d.verdict.reduction > 0.8, "{:#?}", d.verdict);
+}
+
+#[test]
+fn a_stage_coarser_than_the_sensor_is_quantization() {
+    let tf = plant();
+    // The sensor reads counts of 0.01; a converter before it rounds to 0.0237.
+    let (count, coarse) = (0.01, 0.0237);
+    let clean = record(&tf, &excitation(N, 9), |x| x, 0.0, 10);
+    let y = clean
+        .y
+        .iter()
+        .map(|v| count * ((coarse * (v / coarse).round()) / count).round())
+        .collect();
+    let real = Record::new("synthetic", DT_S, clean.u.clone(), y);
+    let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
+    assert_eq!(d.verdict.effect, "quantization", "{:#?}", d.candidates);
+    let q = &d.candidates[0];
+    assert!(
+        (q.params["coarse_step"] / coarse - 1.0).abs() < 0.01,
+        "{:?}",
+        q.params
+    );
+    assert!(
+        (q.params["reading_step"] / count - 1.0).abs() < 1e-6,
+        "{:?}",
+        q.params
+    );
+}

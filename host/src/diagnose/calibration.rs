@@ -21,7 +21,7 @@ pub struct Table(pub [[f64; BINS]; KINDS]);
 /// The table measured by the full suite (`cargo run --release -- diagnose-suite`, 198 cases,
 /// 2026-12-17; its "calibration table" line).
 pub const SUITE: Table = Table([
-    [0.896, 0.896, 0.886, 0.904, 0.958],
+    [0.915, 0.915, 0.913, 0.901, 0.960],
     [0.826, 0.551, 0.826, 0.826, 0.893],
     [0.333, 0.333, 0.333, 0.333, 0.222],
     [0.938, 0.938, 0.991, 0.938, 0.969],

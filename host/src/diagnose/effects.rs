@@ -38,6 +38,9 @@ const PLAY_OPERATORS: usize = 5;
 /// against the motion, wide against a count of the encoder.
 const SIGN_WIDTH: f64 = 0.02;
 
+/// Elements of the logarithmic creep law, one a decade of time constant from the searched one.
+const CREEP_DECADES: usize = 4;
+
 /// Largest extra input delay searched, samples.
 const MAX_EXTRA_DELAY: usize = 20;
 
@@ -453,6 +456,7 @@ impl Augmentation for Effect {
             }
             Effect::Delay => vec!["samples"; MAX_EXTRA_DELAY],
             Effect::CubicStiffness => vec!["about the record's centre", "about y = 0"],
+            Effect::Creep => vec!["one element", "logarithmic, an element a decade"],
             _ => vec![""],
         }
     }
@@ -537,9 +541,19 @@ impl Augmentation for Effect {
                     ));
                 }
             }
-            Effect::Creep => s.exogenous.push(Exogenous::SlowFilter {
-                pole: pole(log_span(p[0], 20.0, 20_000.0)),
-            }),
+            Effect::Creep => {
+                // One element's time constant, or the shortest of the decades, samples.
+                let (tau, elements) = if variant == 0 {
+                    (log_span(p[0], 20.0, 20_000.0), 1)
+                } else {
+                    (log_span(p[0], 2.0, 2_000.0), CREEP_DECADES)
+                };
+                s.exogenous.push(Exogenous::SlowFilter {
+                    poles: (0..elements)
+                        .map(|i| pole(tau * 10f64.powi(i as i32)))
+                        .collect(),
+                })
+            }
             Effect::Resonance if ctx.keeps_nominal() => {
                 // Cycles per sample and damping ratio, log-spaced.
                 let w = std::f64::consts::TAU * log_span(p[0], 2e-3, 0.4);
@@ -679,8 +693,12 @@ impl Augmentation for Effect {
                 put("frequency_hz", wn / std::f64::consts::TAU);
                 put("damping_ratio", -re / (wn * ctx.dt_s).max(1e-300));
             }
-            (Effect::Creep, _, _, _, Some(Exogenous::SlowFilter { pole })) => {
-                put("tau_s", -ctx.dt_s / pole.ln());
+            (Effect::Creep, _, _, _, Some(Exogenous::SlowFilter { poles })) => {
+                let tau_s = |pole: &f64| -ctx.dt_s / pole.ln();
+                put("tau_s", poles.first().map_or(0.0, tau_s));
+                if poles.len() > 1 {
+                    put("longest_tau_s", poles.last().map_or(0.0, tau_s));
+                }
             }
             (Effect::CubicStiffness, ..) => {
                 let (v, sd) = feedback_sum(1, 0);

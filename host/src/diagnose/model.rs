@@ -175,10 +175,12 @@ pub enum Exogenous {
         /// the loop without a gain of its own, which a kept nominal's gain change cannot hide in.
         relative: bool,
     },
-    /// Slow first-order memory of the input (creep): s_k = pole·s_{k-1} + (1 − pole)·u_k.
+    /// Slow first-order memory of the input (creep): the mean of unit-gain first-order filters
+    /// s_k = pole·s_{k-1} + (1 − pole)·u_k, one per pole (one element, or one a decade of time
+    /// constant for the logarithmic creep law).
     SlowFilter {
-        /// Discrete pole, close to 1.
-        pole: f64,
+        /// Discrete poles, close to 1.
+        poles: Vec<f64>,
     },
     /// Linear trend in time over the training span (drift).
     Trend,
@@ -221,8 +223,15 @@ impl Exogenous {
                     }
                 })
                 .collect(),
-            Exogenous::SlowFilter { pole } => {
-                vec![scan(&scaled, |st, x| pole * st + (1.0 - pole) * x)]
+            Exogenous::SlowFilter { poles } => {
+                let mut sum = vec![0.0; scaled.len()];
+                for pole in poles {
+                    let element = scan(&scaled, |st, x| pole * st + (1.0 - pole) * x);
+                    for (a, e) in sum.iter_mut().zip(element) {
+                        *a += e / poles.len() as f64;
+                    }
+                }
+                vec![sum]
             }
             Exogenous::Trend => vec![(0..rec.len())
                 .map(|k| (rec.t0_s + k as f64 * rec.dt_s - s.t0_s) / s.span_s)
