@@ -477,10 +477,15 @@ impl<T: Transport> Corrupting<T> {
         self.log.clone()
     }
 
+    /// The fault stream of the frames sent (`sending`) or received.
+    fn stream(&mut self, sending: bool) -> &mut rand_chacha::ChaCha8Rng {
+        &mut self.rng[usize::from(!sending)]
+    }
+
     /// Draw the fault of one frame (at most one kind per frame) from the stream of its direction.
     fn draw(&mut self, rates: FaultRates, sending: bool) -> Fault {
         use rand::Rng;
-        let x: f64 = self.rng[usize::from(!sending)].gen();
+        let x: f64 = self.stream(sending).gen();
         let mut edge = 0.0;
         for (p, fault) in [
             (rates.drop, Fault::Drop),
@@ -530,7 +535,7 @@ impl<T: Transport> Corrupting<T> {
             Fault::Drop => counts.dropped += 1,
             Fault::Corrupt => {
                 let mut copy = frame.to_vec();
-                corrupt_frame(&mut copy, &mut self.rng[usize::from(!sending)]);
+                corrupt_frame(&mut copy, self.stream(sending));
                 counts.corrupted += 1;
                 if sending {
                     self.corrupted += 1;

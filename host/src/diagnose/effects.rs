@@ -59,10 +59,10 @@ pub struct Context {
     pub dt_s: f64,
     /// The lattice (step, a point on it) the measured output lies on, when it is read by a
     /// quantizing sensor (see [`output_lattice`]).
-    pub y_lattice: Option<(f64, f64)>,
+    pub y_lattice: Option<Lattice>,
     /// A coarser quantizing stage (step, a point on its lattice) before that reading, when the
     /// record occupies only the reading's levels such a stage reaches (see [`coarse_stage`]).
-    pub y_coarse: Option<(f64, f64)>,
+    pub y_coarse: Option<Lattice>,
     /// The nominal's output recursion coefficients `a_i` (`ŷ_k = Σ a_i ŷ_{k−i} + …`): every fit
     /// starts its Steiglitz–McBride passes from the nominal's poles (empty: from the
     /// equation-error fit alone).
@@ -164,7 +164,7 @@ fn lattice_concentration(y: &[f64], step: f64) -> (f64, f64) {
 /// histogram at the lattice's frequency: the lowest strong peak of that transform is refined by
 /// golden-section search on the samples themselves (divisors of the step fit as well, multiples
 /// do not, hence the coarsest).
-pub fn output_lattice(y: &[f64]) -> Option<(f64, f64)> {
+pub fn output_lattice(y: &[f64]) -> Option<Lattice> {
     use rustfft::num_complex::Complex;
     let (lo, hi) = range(y);
     let span = hi - lo;
@@ -294,7 +294,7 @@ const COARSE_PROBES: usize = 64;
 /// reached when the stage's step is r counts), is searched around it and over the offset on a
 /// grid fine enough that the span's top level is placed within the slack, and is refined to the
 /// middle of what every level's reading allows.
-pub fn coarse_stage(y: &[f64], (step, offset): (f64, f64)) -> Option<(f64, f64)> {
+pub fn coarse_stage(y: &[f64], (step, offset): Lattice) -> Option<Lattice> {
     let mut counts: BTreeMap<i64, usize> = BTreeMap::new();
     for v in y {
         *counts
@@ -578,12 +578,10 @@ impl Augmentation for Effect {
             }
             Effect::Quantization => match ctx.y_lattice {
                 Some((step, offset)) => {
-                    let (coarse_step, coarse_offset) = ctx.y_coarse.unwrap_or((0.0, 0.0));
                     s.output = OutputMap::Quantize {
                         step,
                         offset,
-                        coarse_step,
-                        coarse_offset,
+                        coarse: ctx.y_coarse,
                     }
                 }
                 None => {
@@ -706,16 +704,9 @@ impl Augmentation for Effect {
                 put("cubic_gain_std", sd);
             }
             (Effect::Quantization, InputMap::Quantization { step }, ..) => put("step", *step),
-            (
-                Effect::Quantization,
-                _,
-                OutputMap::Quantize {
-                    step, coarse_step, ..
-                },
-                ..,
-            ) => {
+            (Effect::Quantization, _, OutputMap::Quantize { step, coarse, .. }, ..) => {
                 put("reading_step", *step);
-                if *coarse_step > 0.0 {
+                if let Some((coarse_step, _)) = coarse {
                     put("coarse_step", *coarse_step);
                 }
             }
@@ -820,6 +811,11 @@ const FINAL_PASSES: usize = REFINE_PASSES;
 /// Evaluations of the simplex search after the seed grid.
 const SIMPLEX_EVALS: usize = 16;
 
+/// Evaluations a parameter of the simplex search on the nominal as given: a fit there is a
+/// least squares of the effect's few terms alone, cheap enough to place the effect's parameters
+/// to the noise floor (a saturation's limits to a hundredth of a volt instead of half a volt).
+const KEPT_SIMPLEX_EVALS_PER_DIMENSION: usize = 30;
+
 /// Fit `effect` on `train`: every variant and a seed grid of its parameters scored by free-run
 /// training error (fits with one refinement pass), a simplex search from the best seed, then the final
 /// fit with full refinement.
@@ -855,7 +851,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
     if dims > 0 {
         let mut f = |x: &[f64]| score(x, variant);
         let evals = if ctx.keeps_nominal() {
-            30 * dims
+            KEPT_SIMPLEX_EVALS_PER_DIMENSION * dims
         } else {
             SIMPLEX_EVALS
         };

@@ -224,11 +224,12 @@ impl Exogenous {
                 })
                 .collect(),
             Exogenous::SlowFilter { poles } => {
+                let weight = 1.0 / poles.len() as f64;
                 let mut sum = vec![0.0; scaled.len()];
                 for pole in poles {
                     let element = scan(&scaled, |st, x| pole * st + (1.0 - pole) * x);
                     for (a, e) in sum.iter_mut().zip(element) {
-                        *a += e / poles.len() as f64;
+                        *a += weight * e;
                     }
                 }
                 vec![sum]
@@ -382,16 +383,14 @@ pub enum OutputMap {
     /// state that feeds back (the machine moves smoothly, only its reading is coarse).
     ///
     /// A coarser stage before the reading (a reduced-resolution converter or channel) first
-    /// rounds ŷ to its own lattice `coarse_offset + k·coarse_step`; a `coarse_step` of 0 is none.
+    /// rounds ŷ to its own lattice.
     Quantize {
         /// Resolution of the reading, unit of y.
         step: f64,
         /// A point of the reading's lattice, unit of y.
         offset: f64,
-        /// Resolution of the coarser stage, unit of y (0: none).
-        coarse_step: f64,
-        /// A point of the coarser stage's lattice, unit of y.
-        coarse_offset: f64,
+        /// The coarser stage's lattice (step, a point on it), unit of y.
+        coarse: Option<(f64, f64)>,
     },
 }
 
@@ -938,19 +937,14 @@ impl Model {
         if let OutputMap::Quantize {
             step,
             offset,
-            coarse_step,
-            coarse_offset,
+            coarse,
         } = self.structure.output
         {
             let round =
-                |v: f64, step: f64, offset: f64| offset + step * ((v - offset) / step).round();
+                |v: f64, (step, offset): (f64, f64)| offset + step * ((v - offset) / step).round();
             for v in &mut y[start..] {
-                let staged = if coarse_step > 0.0 {
-                    round(*v, coarse_step, coarse_offset)
-                } else {
-                    *v
-                };
-                *v = round(staged, step, offset);
+                let staged = coarse.map_or(*v, |stage| round(*v, stage));
+                *v = round(staged, (step, offset));
             }
         }
         y
