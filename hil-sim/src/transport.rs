@@ -399,11 +399,17 @@ enum Fault {
 /// Offset of the received frames' fault stream from the sent frames' seed.
 const RECEIVED_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
 
-/// Change one byte of `frame` (its delimiter excluded) without creating a delimiter.
-fn corrupt_frame(frame: &mut [u8], rng: &mut impl rand::Rng) {
-    let i = rng.gen_range(0..frame.len() - 1);
+/// Change one byte of `frame` (its delimiter excluded) without creating a delimiter; which
+/// byte and how come from `detail`, one draw whatever the frame's length (so that the stream's
+/// later draws do not depend on it: an Actuate's length varies with its measured step cost).
+fn corrupt_frame(frame: &mut [u8], detail: u64) {
+    let body = frame.len() - 1;
+    // The high 32 bits pick the byte (a multiply-shift, uniform enough for a test fault) …
+    let i = (((detail >> 32) * body as u64) >> 32) as usize;
+    // … the low ones the flip, 1..=255.
+    let flip = (1 + (detail & 0xffff_ffff) % 255) as u8;
     let byte = frame[i];
-    let flipped = byte ^ rng.gen_range(1..=255u8);
+    let flipped = byte ^ flip;
     // Never create a delimiter: the frame stays one frame, with a bad byte.
     frame[i] = match flipped {
         0 if byte != 0xff => !byte,
@@ -464,6 +470,11 @@ impl<T: Transport> Corrupting<T> {
         }
     }
 
+    /// The transport the faults are injected on.
+    pub fn inner(&self) -> &T {
+        &self.inner
+    }
+
     /// What was injected so far.
     pub fn log(&self) -> FaultLog {
         self.log_handle()
@@ -482,10 +493,13 @@ impl<T: Transport> Corrupting<T> {
         &mut self.rng[usize::from(!sending)]
     }
 
-    /// Draw the fault of one frame (at most one kind per frame) from the stream of its direction.
-    fn draw(&mut self, rates: FaultRates, sending: bool) -> Fault {
+    /// Draw the fault of one frame (at most one kind per frame) from the stream of its
+    /// direction, with the detail of a corruption: two draws a frame, whatever the fault.
+    fn draw(&mut self, rates: FaultRates, sending: bool) -> (Fault, u64) {
         use rand::Rng;
-        let x: f64 = self.stream(sending).gen();
+        let stream = self.stream(sending);
+        let x: f64 = stream.gen();
+        let detail: u64 = stream.gen();
         let mut edge = 0.0;
         for (p, fault) in [
             (rates.drop, Fault::Drop),
@@ -495,10 +509,10 @@ impl<T: Transport> Corrupting<T> {
         ] {
             edge += p.clamp(0.0, 1.0);
             if x < edge {
-                return fault;
+                return (fault, detail);
             }
         }
-        Fault::None
+        (Fault::None, detail)
     }
 
     /// Draw and apply a fault to `frame`, pushing the frames to deliver now onto `out`;
@@ -510,10 +524,10 @@ impl<T: Transport> Corrupting<T> {
         sending: bool,
         out: &mut Vec<Vec<u8>>,
     ) -> bool {
-        let fault = if frame.len() > 1 && self.sends > self.quiet_sends {
+        let (fault, detail) = if frame.len() > 1 && self.sends > self.quiet_sends {
             self.draw(rates, sending)
         } else {
-            Fault::None
+            (Fault::None, 0)
         };
         let log = self.log.clone();
         let Ok(mut log) = log.lock() else {
@@ -535,7 +549,7 @@ impl<T: Transport> Corrupting<T> {
             Fault::Drop => counts.dropped += 1,
             Fault::Corrupt => {
                 let mut copy = frame.to_vec();
-                corrupt_frame(&mut copy, self.stream(sending));
+                corrupt_frame(&mut copy, detail);
                 counts.corrupted += 1;
                 if sending {
                     self.corrupted += 1;

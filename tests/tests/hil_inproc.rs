@@ -484,3 +484,55 @@ fn sensor_noise_shows_in_the_measured_outputs_with_its_rms() {
     let rms = (samples.iter().map(|s| (s.y[0] - mean).powi(2)).sum::<f64>() / 2000.0).sqrt();
     assert!((rms - 0.002).abs() < 0.1 * 0.002, "rms {rms}");
 }
+
+/// Keeps every frame it is sent.
+struct Sink(Vec<Vec<u8>>);
+
+impl Transport for Sink {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.0.push(bytes.to_vec());
+        Ok(())
+    }
+    fn recv(&mut self, _buf: &mut [u8], _deadline: Instant) -> Result<usize, LinkError> {
+        Ok(0)
+    }
+    fn describe(&self) -> String {
+        "sink".into()
+    }
+}
+
+/// Which of 400 frames (each unique, of `len(k)` bytes) arrive unchanged through drops and
+/// corruptions drawn from seed 5.
+fn delivered_unchanged(len: impl Fn(usize) -> usize) -> Vec<usize> {
+    let rates = FaultRates {
+        drop: 0.05,
+        corrupt: 0.1,
+        ..FaultRates::default()
+    };
+    let mut faulty = Corrupting::with_faults(Sink(Vec::new()), rates, rates, 5);
+    let frames: Vec<Vec<u8>> = (0..400)
+        .map(|k| {
+            let mut f = vec![0x11; len(k)];
+            (f[0], f[1]) = (1 + (k % 255) as u8, 1 + (k / 255) as u8);
+            f.push(0);
+            f
+        })
+        .collect();
+    for f in &frames {
+        faulty.send(f).unwrap();
+    }
+    let sink = &faulty.inner().0;
+    (0..frames.len())
+        .filter(|&k| sink.contains(&frames[k]))
+        .collect()
+}
+
+#[test]
+fn which_frames_are_faulted_does_not_depend_on_their_lengths() {
+    // An Actuate's length varies with the step cost the firmware measures in wall time: the
+    // faults must fall on the same frames whatever the lengths.
+    let fixed = delivered_unchanged(|_| 12);
+    let varying = delivered_unchanged(|k| 4 + k % 23);
+    assert!(fixed.len() < 380 && fixed.len() > 300, "{}", fixed.len());
+    assert_eq!(fixed, varying);
+}
