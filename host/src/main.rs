@@ -176,7 +176,8 @@ struct DiagnoseArgs {
     /// A separate held-out record (else REAL is split in time).
     #[arg(long)]
     holdout: Option<PathBuf>,
-    /// The nominal: a transfer-function TOML, or `linear` (fitted by the tool).
+    /// The nominal: a model TOML (`kind = "transfer_function"`, or a seed plant's kind with its
+    /// parameters, e.g. `kind = "piezo_actuator"`), or `linear` (fitted by the tool).
     #[arg(long)]
     nominal: String,
     /// Write the diagnosis JSON (plantlab.diagnosis/1) to this file.
@@ -426,9 +427,8 @@ fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
     let spec = if args.nominal == "linear" {
         NominalSpec::Linear
     } else {
-        let tf = nominal::read_transfer_function(args.nominal.as_ref(), real.dt_s)
-            .map_err(DiagnoseError::from)?;
-        NominalSpec::TransferFunction(tf)
+        nominal::read_nominal(args.nominal.as_ref(), real.dt_s, args.channel)
+            .map_err(DiagnoseError::from)?
     };
     let (d, traces) = diagnose::diagnose(real, holdout, &spec)?;
     if let Some(dir) = &args.report {

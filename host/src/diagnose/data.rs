@@ -130,7 +130,10 @@ impl Record {
         let t = table.column("t")?;
         let (u, y) = match channel {
             Some(i) => (
-                table.column(&format!("u{i}"))?,
+                // A single-input record drives every output channel.
+                table
+                    .column(&format!("u{i}"))
+                    .or_else(|e| only_input(&table).ok_or(e))?,
                 table.column(&format!("y{i}"))?,
             ),
             None => {
@@ -166,6 +169,20 @@ impl Record {
             y: y.to_vec(),
             t0_s: t[0],
         })
+    }
+}
+
+/// The input column of a record that has exactly one (`u` or `u0`).
+fn only_input(table: &Table) -> Option<&[f64]> {
+    let is_input = |n: &str| {
+        n == "u"
+            || n.strip_prefix('u')
+                .is_some_and(|d| d.parse::<usize>().is_ok())
+    };
+    let mut inputs = table.names.iter().filter(|n| is_input(n));
+    match (inputs.next(), inputs.next()) {
+        (Some(name), None) => table.column(name).ok(),
+        _ => None,
     }
 }
 

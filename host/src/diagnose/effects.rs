@@ -739,7 +739,7 @@ pub struct EffectFit {
 }
 
 /// Nelder–Mead on the unit box (a few lines; no optimiser crate needed for ≤ 2 parameters).
-fn nelder_mead(
+pub(super) fn nelder_mead(
     f: &mut impl FnMut(&[f64]) -> f64,
     start: &[f64],
     step: f64,

@@ -8,6 +8,7 @@
 //! - [`effects`]: the candidate augmentations and their parameter search.
 //! - [`localise`]: the gap by time segment, frequency band and operating region; residual tests.
 //! - [`report`]: Markdown and SVG plots.
+//! - [`seed`]: a seed plant's TOML as the nominal, augmented with the simulator's effects.
 //! - [`suite`]: the blind validation suite over the simulator's plants and effects.
 //!
 //! [`diagnose`] is the library entry point (the CLI and a validation suite call it alike).
@@ -19,6 +20,7 @@ pub mod localise;
 pub mod model;
 pub mod nominal;
 pub mod report;
+pub mod seed;
 pub mod suite;
 
 use data::{split, DataError, Record};
@@ -45,6 +47,9 @@ pub enum NominalSpec {
         /// What it is, in words (for the report).
         description: String,
     },
+    /// A seed plant's TOML with its parameters: the simulator's plant, augmented with the
+    /// simulator's effects.
+    SeedPlant(Box<seed::SeedNominal>),
 }
 
 /// Why a diagnosis could not be made.
@@ -203,7 +208,7 @@ const PARSIMONY_TOLERANCE: f64 = 0.02;
 const EXTENSION_GAIN: f64 = 0.35;
 /// Share of the verdict's remaining held-out gap a second effect on top of it must close for
 /// the pair to be reported.
-const PAIR_GAIN: f64 = 0.6;
+pub(crate) const PAIR_GAIN: f64 = 0.6;
 
 /// Relative held-out RMS within which the nominal as given with an effect is preferred to the
 /// effect with the nominal refitted, and within which it beats every refit (the recalibration
@@ -219,12 +224,12 @@ const EXTENSIONS: [(&str, &str); 2] = [
     ("rate_dependent_hysteresis", "hysteresis"),
 ];
 
-fn bic(rms: f64, n: usize, k: usize) -> f64 {
+pub(crate) fn bic(rms: f64, n: usize, k: usize) -> f64 {
     let n = n as f64;
     n * (rms * rms).max(1e-300).ln() + k as f64 * n.ln()
 }
 
-fn reduction(before: f64, after: f64) -> f64 {
+pub(crate) fn reduction(before: f64, after: f64) -> f64 {
     if after.is_finite() {
         1.0 - after / before
     } else {
@@ -240,14 +245,9 @@ pub fn diagnose(
 ) -> Result<(Diagnosis, Traces), DiagnoseError> {
     let parts = split(real, holdout)?;
     let (train, hold) = (&parts.train, &parts.holdout);
-    // A time split's held-out runs start at the record's beginning: joined once, scored after.
-    let joined = parts.lead.as_ref().map(|l| (l.followed_by(hold), l.len()));
-    let simulate_hold = |m: &Model| match &joined {
-        Some((record, from)) => m.simulate(record).map(|mut y| y.split_off(*from)),
-        None => m.simulate(hold),
-    };
-    let hold_rms =
-        |m: &Model| simulate_hold(m).map_or(f64::INFINITY, |sim| rms_diff(&sim, &hold.y));
+    let lead = HeldOutRun::of(&parts);
+    let simulate_hold = |m: &Model| lead.run(|r| m.simulate(r));
+    let hold_rms = |m: &Model| lead.rms(|r| m.simulate(r));
     let scales = Scales::of(train);
     let (nominal_model, nominal_text, user_nominal) = match nominal {
         NominalSpec::TransferFunction(tf) => (
@@ -263,6 +263,7 @@ pub fn diagnose(
             m.scales = scales;
             (m, description.clone(), true)
         }
+        NominalSpec::SeedPlant(seed) => return diagnose_seed_plant(&parts, seed),
         NominalSpec::Linear => {
             let (m, order) = fit_linear(train, &scales)?;
             (
@@ -276,26 +277,12 @@ pub fn diagnose(
         simulate_hold(&nominal_model).ok_or_else(|| NominalError::Diverges(hold.name.clone()))?;
     let nominal_train_rms = nominal_model.rms_error(train);
     let before = rms_diff(&nominal_hold, &hold.y).max(1e-300);
-    let (_, y_std) = {
-        let n = hold.len() as f64;
-        let m = hold.y.iter().sum::<f64>() / n;
-        (
-            m,
-            (hold.y.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt(),
-        )
-    };
     let ctx =
         Context::new(nominal_model.structure.clone(), train, scales).starting_from(&nominal_model);
     let nominal_bic = bic(nominal_train_rms, train.len(), nominal_model.theta.len());
 
     let mut fits = fit_in_parallel(&ALL_EFFECTS, &ctx, train);
-    // A coarse sensor's rounding error is not white (it is constant over a hold) but it is the
-    // floor all the same: the nominal's error within the reading's resolution counts as noise.
-    // A coarser stage before the reading is an effect, not the reading's floor.
-    let within_resolution = ctx.y_coarse.is_none()
-        && ctx
-            .y_lattice
-            .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt());
+    let within_resolution = within_resolution(&ctx, before);
     // A user's nominal may need only the effect: each one fitted again with the nominal kept
     // (not within the reading's resolution: rounding the nominal's run to the reading would
     // pass for the fix of a gap that is only the reading's).
@@ -369,19 +356,15 @@ pub fn diagnose(
             ));
         }
     }
-    rank(&mut scored);
     let residual_tests = location_before.tests();
-    let white = within_resolution
-        || residual_tests.whiteness_max_autocorrelation
-            <= WHITE_MARGIN * residual_tests.white_bound;
-    let verdict = decide(
-        &mut scored,
+    let references = References {
         before,
         recal_rms,
         flex_rms,
         user_nominal,
-        white,
-    );
+        white: is_white(&residual_tests, within_resolution),
+    };
+    let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
     let chosen = verdicts_fit
         .or(scored.first())
@@ -401,11 +384,7 @@ pub fn diagnose(
         schema: SCHEMA.into(),
         split: parts.description.clone(),
         nominal: nominal_text,
-        gap: Gap {
-            rms: before,
-            nrmse: before / y_std.max(1e-300),
-            samples: hold.len(),
-        },
+        gap: Gap::of(before, hold),
         location,
         residual_tests,
         candidates: scored.into_iter().map(|(c, _)| c).collect(),
@@ -418,6 +397,196 @@ pub fn diagnose(
     };
     let traces = Traces {
         holdout: parts.holdout,
+        nominal: nominal_hold,
+        augmented,
+    };
+    Ok((diagnosis, traces))
+}
+
+impl Gap {
+    /// The gap of a free run `before` RMS off the held-out record `hold`.
+    fn of(before: f64, hold: &Record) -> Gap {
+        let n = hold.len() as f64;
+        let m = hold.y.iter().sum::<f64>() / n;
+        let y_std = (hold.y.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / n).sqrt();
+        Gap {
+            rms: before,
+            nrmse: before / y_std.max(1e-300),
+            samples: hold.len(),
+        }
+    }
+}
+
+/// How a model's free run on the held-out part is made: a time split's held-out runs start at
+/// the record's beginning (joined once, scored after), a separate held-out record from rest.
+struct HeldOutRun<'a> {
+    hold: &'a Record,
+    joined: Option<(Record, usize)>,
+}
+
+impl<'a> HeldOutRun<'a> {
+    fn of(parts: &'a data::Split) -> Self {
+        let hold = &parts.holdout;
+        Self {
+            hold,
+            joined: parts.lead.as_ref().map(|l| (l.followed_by(hold), l.len())),
+        }
+    }
+
+    /// The held-out samples of `simulate`'s free run.
+    fn run(&self, simulate: impl Fn(&Record) -> Option<Vec<f64>>) -> Option<Vec<f64>> {
+        match &self.joined {
+            Some((record, from)) => simulate(record).map(|mut y| y.split_off(*from)),
+            None => simulate(self.hold),
+        }
+    }
+
+    /// The held-out RMS error of `simulate`'s free run (∞ when it cannot run).
+    fn rms(&self, simulate: impl Fn(&Record) -> Option<Vec<f64>>) -> f64 {
+        self.run(simulate)
+            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &self.hold.y))
+    }
+}
+
+/// A coarse sensor's rounding error is not white (it is constant over a hold) but it is the
+/// floor all the same: the nominal's error `before` within the reading's resolution counts as
+/// noise. A coarser stage before the reading is an effect, not the reading's floor.
+fn within_resolution(ctx: &Context, before: f64) -> bool {
+    ctx.y_coarse.is_none()
+        && ctx
+            .y_lattice
+            .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt())
+}
+
+/// Whether the nominal's held-out residual counts as noise.
+fn is_white(tests: &ResidualTests, within_resolution: bool) -> bool {
+    within_resolution || tests.whiteness_max_autocorrelation <= WHITE_MARGIN * tests.white_bound
+}
+
+/// What the candidates are judged against.
+struct References {
+    /// The nominal's held-out RMS.
+    before: f64,
+    /// Held-out RMS of the recalibrated nominal.
+    recal_rms: f64,
+    /// Held-out RMS of the flexible bound.
+    flex_rms: f64,
+    /// Whether the nominal is the user's (not fitted by the tool).
+    user_nominal: bool,
+    /// Whether the nominal's residual counts as noise.
+    white: bool,
+}
+
+/// Rank the candidates and decide.
+fn judge<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
+    rank(scored);
+    decide(
+        scored,
+        r.before,
+        r.recal_rms,
+        r.flex_rms,
+        r.user_nominal,
+        r.white,
+    )
+}
+
+/// Diagnose against a seed plant's TOML (see [`seed`]).
+fn diagnose_seed_plant(
+    parts: &data::Split,
+    nominal: &seed::SeedNominal,
+) -> Result<(Diagnosis, Traces), DiagnoseError> {
+    use plantlab_hil::effects::EffectKind;
+    use plantlab_hil::plant::PlantSpec;
+    let (train, hold) = (&parts.train, &parts.holdout);
+    let lead = HeldOutRun::of(parts);
+    let sizes = seed::Sizes::of(train);
+    let limit = sizes.divergence_limit(train);
+    let run_hold = |spec: &PlantSpec| lead.run(|r| nominal.free_run(spec, r, limit));
+    let hold_rms = |spec: &PlantSpec| lead.rms(|r| nominal.free_run(spec, r, limit));
+    let diverges = |r: &Record| NominalError::Diverges(r.name.clone());
+    let nominal_hold = run_hold(&nominal.spec).ok_or_else(|| diverges(hold))?;
+    let nominal_train = nominal
+        .free_run(&nominal.spec, train, limit)
+        .ok_or_else(|| diverges(train))?;
+    let before = rms_diff(&nominal_hold, &hold.y).max(1e-300);
+    let nominal_bic = bic(rms_diff(&nominal_train, &train.y), train.len(), 0);
+    let ctx = seed::linear_context(train)?;
+    let kinds = seed::candidate_effects(&nominal.spec);
+    let fits = seed::fit_all(nominal, &nominal.spec, &kinds, train, &sizes);
+    let recalibrated = seed::fit_effect(
+        nominal,
+        &nominal.spec,
+        EffectKind::ParameterMismatch,
+        train,
+        &sizes,
+    );
+    let flex_rms =
+        fit_flexible(&ctx, train).map_or(f64::INFINITY, |f| lead.rms(|r| f.model.simulate(r)));
+    let location_before = localise::Localiser::new(hold, &nominal_hold, &ctx);
+    let judged = |f: &seed::SeedFit, after: f64| {
+        let evidence = ALL_EFFECTS
+            .iter()
+            .find(|e| e.name() == f.kind.name())
+            .map(|&e| location_before.evidence(e))
+            .unwrap_or_default();
+        let c = seed::candidate(f, after, before, nominal_bic, train.len(), evidence);
+        (c, f.spec.clone())
+    };
+    let mut scored: Vec<(Candidate, PlantSpec)> =
+        fits.iter().map(|f| judged(f, hold_rms(&f.spec))).collect();
+    let recal_rms = recalibrated
+        .as_ref()
+        .map_or(f64::INFINITY, |r| hold_rms(&r.spec));
+    scored.extend(recalibrated.iter().map(|r| judged(r, recal_rms)));
+    let residual_tests = location_before.tests();
+    let references = References {
+        before,
+        recal_rms,
+        flex_rms,
+        user_nominal: true,
+        white: is_white(&residual_tests, within_resolution(&ctx, before)),
+    };
+    let verdict = judge(&mut scored, &references);
+    let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
+    let pair = verdicts_fit
+        .filter(|(c, _)| c.effect != EffectKind::ParameterMismatch.name())
+        .and_then(|(first, spec)| {
+            let runners_up: Vec<EffectKind> = scored
+                .iter()
+                .filter(|(c, _)| c.effect != first.effect && c.reduction > 0.0)
+                .filter_map(|(c, _)| kinds.iter().copied().find(|k| k.name() == c.effect))
+                .collect();
+            let context = seed::PairContext {
+                nominal,
+                train,
+                sizes: &sizes,
+                hold_rms: &hold_rms,
+                before,
+            };
+            seed::second_effect(&context, first, spec, &runners_up)
+        });
+    let chosen = verdicts_fit
+        .or(scored.first())
+        .map_or(&nominal.spec, |(_, spec)| spec);
+    let augmented = run_hold(chosen).unwrap_or_else(|| nominal_hold.clone());
+    let location = location_before.localise(&augmented);
+    let diagnosis = Diagnosis {
+        schema: SCHEMA.into(),
+        split: parts.description.clone(),
+        nominal: nominal.describe(),
+        gap: Gap::of(before, hold),
+        location,
+        residual_tests,
+        candidates: scored.into_iter().map(|(c, _)| c).collect(),
+        bounds: Bounds {
+            recalibrated_rms: recal_rms,
+            flexible_rms: flex_rms,
+        },
+        verdict,
+        pair,
+    };
+    let traces = Traces {
+        holdout: hold.clone(),
         nominal: nominal_hold,
         augmented,
     };
@@ -517,7 +686,7 @@ fn preferred(a: &Candidate, b: &Candidate) -> bool {
 /// Best first by held-out RMS; a simpler candidate within [`PARSIMONY_TOLERANCE`] of a more
 /// complex one ahead of it moves up (nested effects: Coulomb in Stribeck, hysteresis in its
 /// rate-dependent form).
-fn rank(scored: &mut [(Candidate, Model)]) {
+fn rank<M>(scored: &mut [(Candidate, M)]) {
     scored.sort_by(|a, b| a.0.holdout_rms_after.total_cmp(&b.0.holdout_rms_after));
     let Some(best) = scored.first().map(|c| c.0.holdout_rms_after) else {
         return;
@@ -550,8 +719,8 @@ fn verdict(effect: &str, raw_confidence: f64, reduction: f64, reason: String) ->
 }
 
 /// The verdict from the ranked candidates and the two reference points; fills confidences.
-fn decide(
-    scored: &mut [(Candidate, Model)],
+fn decide<M>(
+    scored: &mut [(Candidate, M)],
     before: f64,
     recal_rms: f64,
     flex_rms: f64,

@@ -4,7 +4,10 @@
 
 use super::data::Record;
 use super::model::{fit, Model, Scales, Structure, REFINE_PASSES};
+use super::seed::SeedNominal;
+use super::NominalSpec;
 use nalgebra::DMatrix;
+use plantlab_hil::plant::{PlantFileError, PlantSpec, KNOWN_PLANTS};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -44,6 +47,10 @@ pub enum NominalError {
     /// The nominal's free run diverges on the data (an unstable or integrating plant).
     #[error("{0}: the nominal's free run diverges on the data; an unstable or integrating plant needs the loop it was recorded in (reference and controller), which this diagnosis does not simulate: record an open-loop stable output (e.g. velocity instead of position)")]
     Diverges(String),
+    /// A seed plant's file that does not describe a usable plant (the message names the file
+    /// and the parameter), or a channel the plant does not have.
+    #[error("{0}")]
+    Plant(String),
     /// No linear model could be fitted.
     #[error("{0}: no stable linear model fits the training part")]
     NoFit(String),
@@ -183,21 +190,70 @@ pub fn zoh_discretise(num: &[f64], den: &[f64], dt_s: f64) -> Result<DiscreteTf,
     })
 }
 
-/// Read a `kind = "transfer_function"` TOML and discretise it at `dt_s`.
-pub fn read_transfer_function(path: &Path, dt_s: f64) -> Result<DiscreteTf, NominalError> {
-    let text = std::fs::read_to_string(path).map_err(|source| NominalError::Io {
+fn read_text(path: &Path) -> Result<String, NominalError> {
+    std::fs::read_to_string(path).map_err(|source| NominalError::Io {
         path: path.to_owned(),
         source,
-    })?;
-    let parsed: TransferFunctionToml = toml::from_str(&text).map_err(|e| {
-        let (line, column) = e.span().map_or((1, 1), |s| line_column(&text, s.start));
+    })
+}
+
+/// `text` (of `path`) as `T`, with file:line:column on error.
+fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T, NominalError> {
+    toml::from_str(text).map_err(|e| {
+        let (line, column) = e.span().map_or((1, 1), |s| line_column(text, s.start));
         NominalError::Parse {
             path: path.to_owned(),
             line,
             column,
             message: e.message().to_owned(),
         }
+    })
+}
+
+/// Read a nominal model TOML: a transfer function (discretised at `dt_s`), or a seed plant's
+/// `kind` with its parameters, diagnosed on `channel` (see [`SeedNominal::new`]).
+pub fn read_nominal(
+    path: &Path,
+    dt_s: f64,
+    channel: Option<usize>,
+) -> Result<NominalSpec, NominalError> {
+    #[derive(Deserialize)]
+    struct KindOnly {
+        kind: String,
+    }
+    let text = read_text(path)?;
+    let kind = parse_toml::<KindOnly>(&text, path)?.kind;
+    if !KNOWN_PLANTS.contains(&kind.as_str()) {
+        return transfer_function_of(&text, path, dt_s).map(NominalSpec::TransferFunction);
+    }
+    let name = path.display().to_string();
+    let spec = PlantSpec::from_toml(&text, &name).map_err(|e| match e {
+        PlantFileError::Syntax {
+            line,
+            column,
+            message,
+            ..
+        } => NominalError::Parse {
+            path: path.to_owned(),
+            line,
+            column,
+            message,
+        },
+        other => NominalError::Plant(other.to_string()),
     })?;
+    Ok(NominalSpec::SeedPlant(Box::new(SeedNominal::new(
+        spec, channel, &name,
+    )?)))
+}
+
+/// Read a `kind = "transfer_function"` TOML and discretise it at `dt_s`.
+pub fn read_transfer_function(path: &Path, dt_s: f64) -> Result<DiscreteTf, NominalError> {
+    transfer_function_of(&read_text(path)?, path, dt_s)
+}
+
+/// The transfer function of TOML `text` (of `path`), discretised at `dt_s`.
+fn transfer_function_of(text: &str, path: &Path, dt_s: f64) -> Result<DiscreteTf, NominalError> {
+    let parsed: TransferFunctionToml = parse_toml(text, path)?;
     let field = |field: &str, message: String| NominalError::Field {
         path: path.to_owned(),
         field: field.into(),
@@ -207,8 +263,9 @@ pub fn read_transfer_function(path: &Path, dt_s: f64) -> Result<DiscreteTf, Nomi
         return Err(field(
             "kind",
             format!(
-                "`{}` is not supported here; use \"transfer_function\" or `--nominal linear`",
-                parsed.kind
+                "`{}` is not a nominal kind; use \"transfer_function\", a seed plant ({}) or `--nominal linear`",
+                parsed.kind,
+                KNOWN_PLANTS.join(", ")
             ),
         ));
     }
