@@ -142,6 +142,10 @@ enum Command {
         /// The folder of `--case`'s record and report.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// The nominal of every case: a linear model identified on a clean run, or the
+        /// machine's seed plant without the effect.
+        #[arg(long, value_enum, default_value_t)]
+        nominal: diagnose::suite::SuiteNominal,
     },
     /// Re-run a seed paper's whole study (identify, design, HIL runs, comparison with the
     /// paper, sim-to-real diagnosis) into OUT/report.md with plots, CSV runs and TOML models.
@@ -329,6 +333,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             case,
             report,
+            nominal,
         } => {
             use diagnose::suite;
             let size = if reduced {
@@ -337,10 +342,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 suite::SuiteSize::Full
             };
             if let (Some(index), Some(dir)) = (case, &report) {
-                return run_suite_case(size, index, dir);
+                return run_suite_case(size, nominal, index, dir);
             }
             let bar = identify::progress::bar(suite::cases(size).len() as u64, "diagnose-suite");
-            let summary = suite::run_suite(size, &|done, _| bar.set_position(done as u64))?;
+            let summary =
+                suite::run_suite(size, nominal, &|done, _| bar.set_position(done as u64))?;
             bar.finish_and_clear();
             if let Some(path) = &json {
                 plantlab_hil::record::write_atomically(
@@ -392,10 +398,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 /// `diagnose-suite --case N --report DIR`: one case's record, report and verdict.
 fn run_suite_case(
     size: diagnose::suite::SuiteSize,
+    nominal: diagnose::suite::SuiteNominal,
     index: usize,
     dir: &std::path::Path,
 ) -> anyhow::Result<()> {
-    let (case, rec, d, traces) = diagnose::suite::diagnose_case(size, index)?;
+    let (case, rec, d, traces) = diagnose::suite::diagnose_case(size, nominal, index)?;
     diagnose::report::write_report(dir, &d, &traces)
         .with_context(|| format!("cannot write the report to {}", dir.display()))?;
     let mut csv = String::from("t,u,y\n");

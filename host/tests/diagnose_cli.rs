@@ -147,7 +147,8 @@ fn bad_input_says_where_and_writes_nothing() {
     std::fs::write(&real, csv()).unwrap();
     let (code, _, err) = channel_1_with_linear_nominal(&real);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("no column `u1` (columns: t,u,y)"), "{err}");
+    // A single-input record drives every channel: the output is what is missing.
+    assert!(err.contains("no column `y1` (columns: t,u,y)"), "{err}");
 
     let model = dir.join("model.toml");
     std::fs::write(

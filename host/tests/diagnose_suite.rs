@@ -2,12 +2,13 @@
 //! middle level, one excitation, against a nominal identified on the clean machine.
 
 use plantlab_host::diagnose::suite::{
-    case_lines, cases, confusion_table, run_suite, summary_lines, SuiteSize,
+    case_lines, cases, confusion_table, run_suite, summary_lines, SuiteNominal, SuiteSize,
 };
 
 #[test]
 fn reduced_suite_names_the_clear_cut_effects_and_accounts_for_every_case() {
-    let s = run_suite(SuiteSize::Reduced, &|_, _| {}).expect("suite runs");
+    let s =
+        run_suite(SuiteSize::Reduced, SuiteNominal::Identified, &|_, _| {}).expect("suite runs");
     let n = cases(SuiteSize::Reduced).len();
     assert_eq!(s.results.len(), n);
     assert_eq!(s.cases, n, "the reduced suite has no pair cases");
@@ -48,13 +49,30 @@ fn reduced_suite_names_the_clear_cut_effects_and_accounts_for_every_case() {
     assert!(summary_lines(&s).contains("top-1 accuracy"));
 }
 
+#[test]
+fn reduced_suite_against_the_seed_plant_names_every_effect() {
+    // The user's simulator as the nominal: each withheld effect is one of its own library.
+    let s = run_suite(SuiteSize::Reduced, SuiteNominal::SeedPlant, &|_, _| {}).expect("suite runs");
+    let n = cases(SuiteSize::Reduced).len();
+    assert_eq!(s.results.len(), n);
+    for r in &s.results {
+        assert_eq!(r.verdict, r.case.truth, "{}", case_lines(&s));
+    }
+    assert_eq!(s.false_attribution_clean, 0.0);
+    assert!(
+        s.median_reduction_attributed > 0.95,
+        "{}",
+        s.median_reduction_attributed
+    );
+}
+
 /// The ship (order 4, lightly damped, sampled at 100 Hz, pitch read to 0.01°): a nominal
 /// identified on one clean run reproduces another clean run to the sensor's resolution, so the
 /// clean cases are `none` — the free run starts from a smooth initial condition and the fit
 /// reaches the output-error optimum.
 #[test]
 fn clean_ship_runs_are_at_the_sensor_resolution() {
-    use plantlab_host::diagnose::suite::diagnose_case;
+    use plantlab_host::diagnose::suite::{diagnose_case, SuiteNominal};
     let clean: Vec<usize> = cases(SuiteSize::Full)
         .iter()
         .enumerate()
@@ -64,7 +82,8 @@ fn clean_ship_runs_are_at_the_sensor_resolution() {
     assert_eq!(clean.len(), 6);
     let step_rms = 0.01f64.to_radians() / 12f64.sqrt();
     for i in clean {
-        let (_, _, d, _) = diagnose_case(SuiteSize::Full, i).expect("case runs");
+        let (_, _, d, _) =
+            diagnose_case(SuiteSize::Full, SuiteNominal::Identified, i).expect("case runs");
         assert!(
             d.gap.rms < 1.5 * step_rms,
             "case {i}: nominal gap {} rad against the reading's {step_rms} rad",
@@ -79,7 +98,7 @@ fn clean_ship_runs_are_at_the_sensor_resolution() {
 /// while a stage with one clear-cut effect gets no pair.
 #[test]
 fn a_delay_with_a_saturation_is_reported_as_a_pair_and_a_single_effect_is_not() {
-    use plantlab_host::diagnose::suite::{diagnose_case, Excitation};
+    use plantlab_host::diagnose::suite::{diagnose_case, Excitation, SuiteNominal};
     let all = cases(SuiteSize::Full);
     let find = |truth: &str, second: Option<&str>| {
         all.iter()
@@ -92,16 +111,24 @@ fn a_delay_with_a_saturation_is_reported_as_a_pair_and_a_single_effect_is_not() 
             })
             .expect("case present")
     };
-    let (_, _, d, _) = diagnose_case(SuiteSize::Full, find("delay", Some("saturation")))
-        .expect("pair case diagnosed");
+    let (_, _, d, _) = diagnose_case(
+        SuiteSize::Full,
+        SuiteNominal::Identified,
+        find("delay", Some("saturation")),
+    )
+    .expect("pair case diagnosed");
     let pair = d.pair.expect("a pair is reported");
     let mut got = pair.effects.clone();
     got.sort();
     assert_eq!(got, ["delay", "saturation"], "verdict {:?}", d.verdict);
     assert!(pair.reduction > d.verdict.reduction, "{pair:?}");
     assert!(pair.gain_over_single >= 0.6, "{pair:?}");
-    let (_, _, d, _) =
-        diagnose_case(SuiteSize::Full, find("cubic_stiffness", None)).expect("single case");
+    let (_, _, d, _) = diagnose_case(
+        SuiteSize::Full,
+        SuiteNominal::Identified,
+        find("cubic_stiffness", None),
+    )
+    .expect("single case");
     assert_eq!(d.verdict.effect, "cubic_stiffness");
     assert!(d.pair.is_none(), "{:?}", d.pair);
 }

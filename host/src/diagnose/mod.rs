@@ -499,7 +499,9 @@ fn diagnose_seed_plant(
     use plantlab_hil::plant::PlantSpec;
     let (train, hold) = (&parts.train, &parts.holdout);
     let lead = HeldOutRun::of(parts);
-    let sizes = seed::Sizes::of(train);
+    let ctx = seed::linear_context(train)?;
+    let sensor_lsb = nominal.sensor_lsb();
+    let sizes = seed::Sizes::of(train).with_stage_of(&ctx, sensor_lsb);
     let limit = sizes.divergence_limit(train);
     let run_hold = |spec: &PlantSpec| lead.run(|r| nominal.free_run(spec, r, limit));
     let hold_rms = |spec: &PlantSpec| lead.rms(|r| nominal.free_run(spec, r, limit));
@@ -510,7 +512,6 @@ fn diagnose_seed_plant(
         .ok_or_else(|| diverges(train))?;
     let before = rms_diff(&nominal_hold, &hold.y).max(1e-300);
     let nominal_bic = bic(rms_diff(&nominal_train, &train.y), train.len(), 0);
-    let ctx = seed::linear_context(train)?;
     let kinds = seed::candidate_effects(&nominal.spec);
     let fits = seed::fit_all(nominal, &nominal.spec, &kinds, train, &sizes);
     let recalibrated = seed::fit_effect(
@@ -544,7 +545,11 @@ fn diagnose_seed_plant(
         recal_rms,
         flex_rms,
         user_nominal: true,
-        white: is_white(&residual_tests, within_resolution(&ctx, before)),
+        // The reading's floor is the plant's own sensor's count.
+        white: is_white(
+            &residual_tests,
+            before <= RESOLUTION_MARGIN * sensor_lsb / 12f64.sqrt(),
+        ),
     };
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);

@@ -34,6 +34,9 @@ const EVALS_PER_DIMENSION: usize = 30;
 const SCAN_POINTS: usize = 7;
 /// Longest delay searched, in samples.
 const MAX_DELAY_SAMPLES: usize = 40;
+/// How much coarser than the plant's sensor count a reading's lattice must be to be a
+/// quantizing stage of the machine's.
+const COARSER_READING: f64 = 1.5;
 /// Decades of creep time constant from the shortest (the simulator's creep law).
 const CREEP_DECADES: i32 = 4;
 
@@ -62,6 +65,11 @@ impl SeedNominal {
             input,
             output,
         })
+    }
+
+    /// One count of the plant's sensor on the output diagnosed (0 when it cannot be built).
+    pub fn sensor_lsb(&self) -> f64 {
+        self.spec.build().map_or(0.0, |p| p.sensor(self.output).lsb)
     }
 
     /// The nominal in words, for the report.
@@ -156,6 +164,8 @@ pub(super) struct Sizes {
     y_rate: f64,
     dt_s: f64,
     duration_s: f64,
+    /// The step of a quantizing stage found in the readings (coarser than the sensor's), if any.
+    quantum: Option<f64>,
 }
 
 impl Sizes {
@@ -178,6 +188,19 @@ impl Sizes {
             y_rate: y_rate.max(1e-12),
             dt_s: rec.dt_s,
             duration_s: n as f64 * rec.dt_s,
+            quantum: None,
+        }
+    }
+
+    /// These sizes with the quantizing stage `ctx` found in the readings: a stage coarser than
+    /// the reading, or a reading coarser than the plant's own sensor of count `sensor_lsb`.
+    pub(super) fn with_stage_of(self, ctx: &Context, sensor_lsb: f64) -> Self {
+        let coarser_reading = ctx
+            .y_lattice
+            .filter(|&(step, _)| step > COARSER_READING * sensor_lsb);
+        Self {
+            quantum: ctx.y_coarse.or(coarser_reading).map(|(step, _)| step),
+            ..self
         }
     }
 
@@ -254,12 +277,12 @@ fn axes(kind: EffectKind, s: &Sizes, on_input: bool) -> Option<Vec<Axis>> {
             Axis::log("damping_ratio", 1e-3, 0.7, 0.02),
         ],
         E::CubicStiffness => vec![Axis::lin("coefficient", 0.0, 5.0, 0.2)],
-        E::Quantization => vec![Axis::log(
-            "lsb",
-            1e-5 * s.y_span,
-            0.2 * s.y_span,
-            s.y_span / 1024.0,
-        )],
+        // A rounding's cost is rugged in its step: searched about the stage found in the
+        // readings when there is one.
+        E::Quantization => vec![match s.quantum {
+            Some(q) => Axis::log("lsb", 0.97 * q, 1.03 * q, q),
+            None => Axis::log("lsb", 1e-5 * s.y_span, 0.2 * s.y_span, s.y_span / 1024.0),
+        }],
         E::Drift => {
             let most = s.y_span / t;
             vec![Axis::lin("rate_per_s", -most, most, 0.0)]

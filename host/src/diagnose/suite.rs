@@ -16,6 +16,7 @@ use super::calibration::{bin, Table, BINS};
 use super::data::Record;
 use super::model::Scales;
 use super::nominal::fit_linear_of_order;
+use super::seed::SeedNominal;
 use super::{diagnose, DiagnoseError, Diagnosis, NominalSpec};
 use plantlab_hil::effects::{EffectKind, EffectSet};
 use plantlab_hil::plant::PlantSpec;
@@ -53,6 +54,17 @@ pub enum SuiteSize {
     Full,
     /// One plant, the default level, one excitation (for tests).
     Reduced,
+}
+
+/// The nominal every case is diagnosed against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum SuiteNominal {
+    /// A linear model of the machine's order identified on a clean run (the user's model
+    /// identified before the effect appeared).
+    #[default]
+    Identified,
+    /// The machine's own seed-plant description with no effect (the user's simulator).
+    SeedPlant,
 }
 
 /// The input signal of a case.
@@ -651,6 +663,7 @@ fn case_record(m: &Machine, case: &Case) -> Result<Record, DiagnoseError> {
 /// traces (to look at one case's report).
 pub fn diagnose_case(
     size: SuiteSize,
+    nominal: SuiteNominal,
     index: usize,
 ) -> Result<(Case, Record, Diagnosis, super::Traces), DiagnoseError> {
     let all = cases(size);
@@ -666,7 +679,7 @@ pub fn diagnose_case(
         .find(|m| m.name == case.plant)
         .ok_or_else(|| DiagnoseError::Suite(format!("unknown machine {}", case.plant)))?;
     let rec = case_record(m, &case)?;
-    let (d, tr) = diagnose(rec.clone(), None, &nominal_of(m)?)?;
+    let (d, tr) = diagnose(rec.clone(), None, &nominal_of(m, nominal)?)?;
     Ok((case, rec, d, tr))
 }
 
@@ -706,10 +719,14 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
     }
 }
 
-/// The nominal of `m`: the linear model of the machine's order fitted on a clean record (random
-/// steps and a multisine of their own seed, back to back) — what a user who identified the
-/// machine before the effect appeared would have.
-fn nominal_of(m: &Machine) -> Result<NominalSpec, DiagnoseError> {
+/// The nominal of `m`: its clean seed plant, or the linear model of the machine's order fitted
+/// on a clean record (random steps and a multisine of their own seed, back to back) — what a
+/// user who identified the machine before the effect appeared would have.
+fn nominal_of(m: &Machine, kind: SuiteNominal) -> Result<NominalSpec, DiagnoseError> {
+    if kind == SuiteNominal::SeedPlant {
+        let seed = SeedNominal::new(m.spec.clone(), Some(m.output), m.name)?;
+        return Ok(NominalSpec::SeedPlant(Box::new(seed)));
+    }
     let range = drive_range(m)?;
     let mut u = excitation(m, Excitation::RandomSteps, range, RECORD_SAMPLES, 7);
     u.extend(excitation(
@@ -734,13 +751,14 @@ fn nominal_of(m: &Machine) -> Result<NominalSpec, DiagnoseError> {
 /// Run the suite; `progress(done, total)` after each case. The cases run on every core.
 pub fn run_suite(
     size: SuiteSize,
+    nominal: SuiteNominal,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SuiteSummary, DiagnoseError> {
     let started = std::time::Instant::now();
     let all = machines();
     let mut nominals = BTreeMap::new();
     for m in &all {
-        nominals.insert(m.name, nominal_of(m)?);
+        nominals.insert(m.name, nominal_of(m, nominal)?);
     }
     let cases = cases(size);
     let total = cases.len();
