@@ -328,6 +328,36 @@ pub fn diagnose_seconds(samples: usize) -> anyhow::Result<f64> {
     Ok(start.elapsed().as_secs_f64())
 }
 
+/// Wall time of one diagnosis against a seed plant's description (the amplified piezo actuator
+/// as given; every effect of the library that applies to it, the recalibration and the pair
+/// search) of a record of `samples` at 1 kHz: the actuator with a 5 ms delay, driven by
+/// pseudo-random steps over 10–140 V, read by its sensor.
+pub fn diagnose_seed_plant_seconds(samples: usize) -> anyhow::Result<f64> {
+    use crate::diagnose::seed::{simulated_record, SeedNominal};
+    use crate::diagnose::{diagnose, NominalSpec};
+    use plantlab_hil::effects::EffectSet;
+    use plantlab_hil::plant::PlantSpec;
+    use rand::{Rng, SeedableRng};
+    let dt_s = 1e-3;
+    let nominal = PlantSpec::by_name("piezo_actuator")?;
+    let mut machine = nominal.clone();
+    machine
+        .effects_mut()
+        .merge(EffectSet::parse_arg("delay:delay_s=0.005")?);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let mut u = Vec::with_capacity(samples);
+    while u.len() < samples {
+        let level = rng.gen_range(10.0..140.0);
+        u.extend(std::iter::repeat_n(level, rng.gen_range(150..600)));
+    }
+    u.truncate(samples);
+    let record = simulated_record(&machine, 0, &u, dt_s, 1)?;
+    let seed = SeedNominal::new(nominal, None, "piezo_actuator")?;
+    let start = Instant::now();
+    diagnose(record, None, &NominalSpec::SeedPlant(Box::new(seed)))?;
+    Ok(start.elapsed().as_secs_f64())
+}
+
 /// Runs the in-process lockstep figure is the fastest of (each a fifth of `--inproc-steps`).
 pub const INPROC_RUNS: usize = 5;
 
@@ -412,6 +442,12 @@ pub fn run_bench(opts: &BenchOptions, mut note: impl FnMut(&str)) -> anyhow::Res
     figures.push(Figure::new(
         "diagnose_25k_s",
         diagnose_seconds(25_000)?,
+        "s",
+    ));
+    note("diagnosis of a 25,000-sample record against a seed plant, every candidate …");
+    figures.push(Figure::new(
+        "diagnose_seed_plant_25k_s",
+        diagnose_seed_plant_seconds(25_000)?,
         "s",
     ));
 

@@ -3,7 +3,7 @@
 
 use plantlab_hil::effects::EffectSet;
 use plantlab_hil::plant::PlantSpec;
-use plantlab_hil::sensor::NoisySensor;
+use plantlab_host::diagnose::seed::simulated_record;
 use plantlab_host::diagnose::{self, data::Record, nominal, NominalSpec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -37,20 +37,7 @@ fn machine_record(effects: &[&str], u: &[f64], seed: u64) -> Record {
     for e in effects {
         spec.effects_mut().merge(EffectSet::parse_arg(e).unwrap());
     }
-    let mut plant = spec.build().unwrap();
-    let sensor = plant.sensor(0);
-    let mut noisy = NoisySensor::new(sensor, seed);
-    let mut out = [0.0];
-    let y = u
-        .iter()
-        .map(|&uk| {
-            plant.outputs_si(&mut out);
-            let v = f64::from(noisy.sample(out[0])) * sensor.lsb;
-            plant.advance(&[uk], 1e-3);
-            v
-        })
-        .collect();
-    Record::new("actuator", 1e-3, u.to_vec(), y)
+    simulated_record(&spec, 0, u, 1e-3, seed).unwrap()
 }
 
 fn seed_nominal() -> NominalSpec {
@@ -88,6 +75,19 @@ fn the_withheld_effect_is_named_on_the_seed_plant() {
             "{effect}: {}",
             d.verdict.reduction
         );
+        // Every parameter is recovered; the continuous ones within four of their standard
+        // deviations (a delay is whole periods: exact).
+        let params = &d.candidates[0].params;
+        let given = effect.split_once(':').map_or("", |(_, p)| p);
+        for (key, truth) in given.split(',').filter_map(|kv| kv.split_once('=')) {
+            let truth: f64 = truth.parse().unwrap();
+            let found = params[key];
+            let spread = params.get(&format!("{key}_std")).copied().unwrap_or(0.0);
+            assert!(
+                (found - truth).abs() <= 4.0 * spread + 1e-9 * truth.abs(),
+                "{effect}: {key} = {found} ± {spread}"
+            );
+        }
     }
 }
 

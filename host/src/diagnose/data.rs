@@ -124,7 +124,8 @@ impl Record {
     }
 
     /// Read a CSV with columns `t` (s), `u` and `y` (or `u0`, `y0`: the first channel); with
-    /// `channel = Some(i)`, the columns `u{i}` and `y{i}` of a multi-channel record.
+    /// `channel = Some(i)`, the columns `u{i}` and `y{i}` of a multi-channel record (`y{i}` and
+    /// the only input of a single-input one).
     pub fn read(path: &Path, channel: Option<usize>) -> Result<Record, DataError> {
         let table = Table::read(path)?;
         let t = table.column("t")?;

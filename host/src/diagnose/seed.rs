@@ -104,6 +104,36 @@ impl SeedNominal {
     }
 }
 
+/// What the simulated machine `spec` records on `output` when driven on input 0 by `u` (held
+/// `dt_s` each, its other inputs at 0): the readings of its sensor, noise from stream
+/// `noise_seed`, each taken before the sample's drive is applied (the lockstep's order).
+pub fn simulated_record(
+    spec: &PlantSpec,
+    output: usize,
+    u: &[f64],
+    dt_s: f64,
+    noise_seed: u64,
+) -> Result<Record, plantlab_hil::plant::BuildError> {
+    let mut plant = spec.build()?;
+    let sensor = plant.sensor(output);
+    let mut noisy = plantlab_hil::sensor::NoisySensor::new(sensor, noise_seed);
+    let mut drive = vec![0.0; plant.inputs()];
+    let mut out = vec![0.0; plant.outputs()];
+    let y = u
+        .iter()
+        .map(|&uk| {
+            plant.outputs_si(&mut out);
+            let v = out.get(output).copied().unwrap_or(f64::NAN);
+            if let Some(d) = drive.first_mut() {
+                *d = uk;
+            }
+            plant.advance(&drive, dt_s);
+            f64::from(noisy.sample(v)) * sensor.lsb
+        })
+        .collect();
+    Ok(Record::new(spec.name(), dt_s, u.to_vec(), y))
+}
+
 /// One fitted axis of an effect: its TOML key and its range (searched on a log scale when
 /// `log`), with the start of the search.
 #[derive(Debug, Clone, Copy)]
@@ -412,6 +442,20 @@ pub(super) fn fit_effect(
             values[1] * 10f64.powi(CREEP_DECADES - 1),
         );
     }
+    // Whole periods and a rounding step have no local slope to measure a spread by.
+    if !matches!(kind, EffectKind::Delay | EffectKind::Quantization) {
+        let run = |v: &[f64]| {
+            with_effect(base, kind, &axes, v).and_then(|spec| nominal.free_run(&spec, train, limit))
+        };
+        for (a, std) in axes
+            .iter()
+            .zip(standard_deviations(&run, &values, &axes, train).unwrap_or_default())
+        {
+            if std.is_finite() {
+                params.insert(format!("{}_std", a.key), std);
+            }
+        }
+    }
     Some(SeedFit {
         kind,
         spec,
@@ -419,6 +463,46 @@ pub(super) fn fit_effect(
         train_rms: best_cost,
         n_params: axes.len(),
     })
+}
+
+/// One standard deviation of each parameter at `values`, from the Gauss–Newton covariance
+/// σ²·(JᵀJ)⁻¹ of the training residual (`run`'s free run against `train`; J by forward
+/// differences of a thousandth of each axis' scale); `None` when a run fails (the fit then
+/// goes without its spreads).
+fn standard_deviations(
+    run: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
+    values: &[f64],
+    axes: &[Axis],
+    train: &Record,
+) -> Option<Vec<f64>> {
+    let at = run(values)?;
+    let (n, p) = (train.len(), values.len());
+    let sse: f64 = at.iter().zip(&train.y).map(|(s, y)| (s - y).powi(2)).sum();
+    let sigma2 = sse / n.saturating_sub(p).max(1) as f64;
+    let mut jacobian = nalgebra::DMatrix::<f64>::zeros(n, p);
+    for (j, a) in axes.iter().enumerate() {
+        let h = if a.log {
+            1e-3 * values[j].abs().max(a.lo)
+        } else {
+            1e-3 * (a.hi - a.lo)
+        };
+        let mut moved = values.to_vec();
+        moved[j] += h;
+        let shifted = run(&moved)?;
+        for (k, (s1, s0)) in shifted.iter().zip(&at).enumerate() {
+            jacobian[(k, j)] = (s1 - s0) / h;
+        }
+    }
+    let information = jacobian.transpose() * &jacobian;
+    // A parameter the record cannot see has no finite spread.
+    let covariance = information
+        .try_inverse()
+        .unwrap_or_else(|| nalgebra::DMatrix::from_element(p, p, f64::INFINITY));
+    Some(
+        (0..p)
+            .map(|j| (sigma2 * covariance[(j, j)]).abs().sqrt())
+            .collect(),
+    )
 }
 
 /// The effects a seed plant is augmented with: every one of the library that makes physical

@@ -20,7 +20,6 @@ use super::seed::SeedNominal;
 use super::{diagnose, DiagnoseError, Diagnosis, NominalSpec};
 use plantlab_hil::effects::{EffectKind, EffectSet};
 use plantlab_hil::plant::PlantSpec;
-use plantlab_hil::sensor::NoisySensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -308,20 +307,10 @@ fn play(m: &Machine, effects: &[String], u: &[f64], seed: u64) -> Result<Record,
         let set = EffectSet::parse_arg(arg).map_err(|e| suite_error(m, &e.to_string()))?;
         spec.effects_mut().merge(set);
     }
-    let mut plant = spec.build().map_err(|e| suite_error(m, &e.to_string()))?;
-    let sensor = plant.sensor(m.output);
-    let mut noisy = NoisySensor::new(sensor, seed);
-    let mut drive = vec![0.0; plant.inputs()];
-    let mut out = vec![0.0; plant.outputs()];
-    let mut y = Vec::with_capacity(u.len());
-    for &uk in u {
-        plant.outputs_si(&mut out);
-        y.push(f64::from(noisy.sample(out[m.output])) * sensor.lsb);
-        drive[0] = uk;
-        plant.advance(&drive, m.dt_s);
-    }
-    let name = format!("{} [{}]", m.name, effects.join(" "));
-    Ok(Record::new(&name, m.dt_s, u.to_vec(), y))
+    let mut rec = super::seed::simulated_record(&spec, m.output, u, m.dt_s, seed)
+        .map_err(|e| suite_error(m, &e.to_string()))?;
+    rec.name = format!("{} [{}]", m.name, effects.join(" "));
+    Ok(rec)
 }
 
 /// The suite's cases.
