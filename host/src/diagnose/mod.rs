@@ -357,13 +357,8 @@ pub fn diagnose(
         }
     }
     let residual_tests = location_before.tests();
-    let references = References {
-        before,
-        recal_rms,
-        flex_rms,
-        user_nominal,
-        white: is_white(&residual_tests, within_resolution),
-    };
+    let white = is_white(&residual_tests, within_resolution);
+    let references = References::new(hold, before, [recal_rms, flex_rms], user_nominal, white);
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
     let chosen = verdicts_fit
@@ -380,27 +375,15 @@ pub fn diagnose(
     });
     let augmented = simulate_hold(&chosen).unwrap_or_else(|| nominal_hold.clone());
     let location = location_before.localise(&augmented);
-    let diagnosis = Diagnosis {
-        schema: SCHEMA.into(),
-        split: parts.description.clone(),
-        nominal: nominal_text,
-        gap: Gap::of(before, hold),
-        location,
-        residual_tests,
-        candidates: scored.into_iter().map(|(c, _)| c).collect(),
-        bounds: Bounds {
-            recalibrated_rms: recal_rms,
-            flexible_rms: flex_rms,
-        },
-        verdict,
-        pair,
-    };
-    let traces = Traces {
+    let candidates = scored.into_iter().map(|(c, _)| c).collect();
+    let about = [parts.description, nominal_text];
+    let d = references.diagnosis(about, location, residual_tests, candidates, (verdict, pair));
+    let runs = Traces {
         holdout: parts.holdout,
         nominal: nominal_hold,
         augmented,
     };
-    Ok((diagnosis, traces))
+    Ok((d, runs))
 }
 
 impl Gap {
@@ -465,6 +448,8 @@ fn is_white(tests: &ResidualTests, within_resolution: bool) -> bool {
 
 /// What the candidates are judged against.
 struct References {
+    /// The nominal's held-out gap.
+    gap: Gap,
     /// The nominal's held-out RMS.
     before: f64,
     /// Held-out RMS of the recalibrated nominal.
@@ -475,6 +460,50 @@ struct References {
     user_nominal: bool,
     /// Whether the nominal's residual counts as noise.
     white: bool,
+}
+
+impl References {
+    /// The references of a nominal `before` RMS off `hold`, with the recalibrated and flexible
+    /// held-out RMS `bounds`.
+    fn new(hold: &Record, before: f64, bounds: [f64; 2], user_nominal: bool, white: bool) -> Self {
+        let [recal_rms, flex_rms] = bounds;
+        Self {
+            gap: Gap::of(before, hold),
+            before,
+            recal_rms,
+            flex_rms,
+            user_nominal,
+            white,
+        }
+    }
+
+    /// The diagnosis `about` a split and a nominal (both in words), the gap's `location` and
+    /// residual `tests`, the ranked `candidates` and the `answer` (verdict and pair).
+    fn diagnosis(
+        &self,
+        about: [String; 2],
+        location: Localisation,
+        tests: ResidualTests,
+        candidates: Vec<Candidate>,
+        answer: (Verdict, Option<Pair>),
+    ) -> Diagnosis {
+        let [split, nominal] = about;
+        Diagnosis {
+            schema: SCHEMA.into(),
+            split,
+            nominal,
+            gap: self.gap.clone(),
+            location,
+            residual_tests: tests,
+            candidates,
+            bounds: Bounds {
+                recalibrated_rms: self.recal_rms,
+                flexible_rms: self.flex_rms,
+            },
+            verdict: answer.0,
+            pair: answer.1,
+        }
+    }
 }
 
 /// Rank the candidates and decide.
@@ -540,17 +569,12 @@ fn diagnose_seed_plant(
         .map_or(f64::INFINITY, |r| hold_rms(&r.spec));
     scored.extend(recalibrated.iter().map(|r| judged(r, recal_rms)));
     let residual_tests = location_before.tests();
-    let references = References {
-        before,
-        recal_rms,
-        flex_rms,
-        user_nominal: true,
-        // The reading's floor is the plant's own sensor's count.
-        white: is_white(
-            &residual_tests,
-            before <= RESOLUTION_MARGIN * sensor_lsb / 12f64.sqrt(),
-        ),
-    };
+    // The reading's floor is the plant's own sensor's count.
+    let white = is_white(
+        &residual_tests,
+        before <= RESOLUTION_MARGIN * sensor_lsb / 12f64.sqrt(),
+    );
+    let references = References::new(hold, before, [recal_rms, flex_rms], true, white);
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
     let pair = verdicts_fit
@@ -575,47 +599,34 @@ fn diagnose_seed_plant(
         .map_or(&nominal.spec, |(_, spec)| spec);
     let augmented = run_hold(chosen).unwrap_or_else(|| nominal_hold.clone());
     let location = location_before.localise(&augmented);
-    let diagnosis = Diagnosis {
-        schema: SCHEMA.into(),
-        split: parts.description.clone(),
-        nominal: nominal.describe(),
-        gap: Gap::of(before, hold),
-        location,
-        residual_tests,
-        candidates: scored.into_iter().map(|(c, _)| c).collect(),
-        bounds: Bounds {
-            recalibrated_rms: recal_rms,
-            flexible_rms: flex_rms,
-        },
-        verdict,
-        pair,
-    };
-    let traces = Traces {
+    let candidates = scored.into_iter().map(|(c, _)| c).collect();
+    let about = [parts.description.clone(), nominal.describe()];
+    let d = references.diagnosis(about, location, residual_tests, candidates, (verdict, pair));
+    let runs = Traces {
         holdout: hold.clone(),
         nominal: nominal_hold,
         augmented,
     };
-    Ok((diagnosis, traces))
+    Ok((d, runs))
 }
 
-/// `effects` fitted on `train` around `ctx`: they are independent, so one worker per core,
-/// effects dealt out in turn (the fits come back worker by worker); those that cannot be fitted
-/// are left out.
-fn fit_in_parallel(
-    effects: &[effects::Effect],
-    ctx: &Context,
-    train: &data::Record,
-) -> Vec<effects::EffectFit> {
+/// `fit` of every item, one worker per core with the items dealt out in turn (the results come
+/// back worker by worker); the items it cannot fit are left out.
+pub(crate) fn fit_dealt_out<T: Sync, R: Send>(
+    items: &[T],
+    fit: impl Fn(&T) -> Option<R> + Sync,
+) -> Vec<R> {
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let fit = &fit;
     std::thread::scope(|scope| {
         let handles: Vec<_> = (0..workers)
             .map(|w| {
                 scope.spawn(move || {
-                    effects
+                    items
                         .iter()
                         .skip(w)
                         .step_by(workers)
-                        .filter_map(|&e| fit_effect(e, ctx, train))
+                        .filter_map(fit)
                         .collect::<Vec<_>>()
                 })
             })
@@ -625,6 +636,15 @@ fn fit_in_parallel(
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
     })
+}
+
+/// `effects` fitted on `train` around `ctx` (they are independent: see [`fit_dealt_out`]).
+fn fit_in_parallel(
+    effects: &[effects::Effect],
+    ctx: &Context,
+    train: &data::Record,
+) -> Vec<effects::EffectFit> {
+    fit_dealt_out(effects, |&e| fit_effect(e, ctx, train))
 }
 
 /// The second effect of a pair: each of `runners_up` fitted on top of the verdict's model

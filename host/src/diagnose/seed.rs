@@ -515,7 +515,7 @@ pub(super) fn candidate_effects(spec: &PlantSpec) -> Vec<EffectKind> {
         .collect()
 }
 
-/// The fits of `kinds` on `base`, two workers a core's worth at a time; unfittable ones left out.
+/// The fits of `kinds` on `base`, one worker per core; unfittable ones left out.
 pub(super) fn fit_all(
     nominal: &SeedNominal,
     base: &PlantSpec,
@@ -523,25 +523,7 @@ pub(super) fn fit_all(
     train: &Record,
     sizes: &Sizes,
 ) -> Vec<SeedFit> {
-    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..workers)
-            .map(|w| {
-                scope.spawn(move || {
-                    kinds
-                        .iter()
-                        .skip(w)
-                        .step_by(workers)
-                        .filter_map(|&k| fit_effect(nominal, base, k, train, sizes))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    })
+    super::fit_dealt_out(kinds, |&k| fit_effect(nominal, base, k, train, sizes))
 }
 
 /// A context of the linear family on `train` (for the flexible bound and the localisation's
