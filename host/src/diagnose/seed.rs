@@ -189,16 +189,22 @@ impl Axis {
 /// What the training record says about sizes: input range, output span, period, duration.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Sizes {
+    /// Lowest and highest input (its unit).
     u: (f64, f64),
+    /// Output span, max − min (its unit).
     y_span: f64,
+    /// RMS output rate (its unit per s).
     y_rate: f64,
+    /// Sample period, s.
     dt_s: f64,
+    /// Record length, s.
     duration_s: f64,
     /// The step of a quantizing stage found in the readings (coarser than the sensor's), if any.
     quantum: Option<f64>,
 }
 
 impl Sizes {
+    /// The sizes of `rec`.
     pub(super) fn of(rec: &Record) -> Self {
         let range = |x: &[f64]| {
             x.iter()
