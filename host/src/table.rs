@@ -11,12 +11,12 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
     /// The file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating-system error.
-        source: std::io::Error,
+        /// The operating-system error (in the message, not chained, so that it is said once).
+        error: std::io::Error,
     },
     /// A cell is not a finite number.
     #[error("{path}:{line}:{column}: `{text}` is not a finite number")]
@@ -161,9 +161,9 @@ impl Table {
     /// Read `path`. The first non-comment line is a header when any of its non-empty cells is not a
     /// number. Cells that are empty in every row (e.g. a leading separator) are dropped.
     pub fn read(path: &Path) -> Result<Table, TableError> {
-        let text = std::fs::read_to_string(path).map_err(|source| TableError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| TableError::Io {
             path: path.to_owned(),
-            source,
+            error,
         })?;
         Self::parse(&text, path)
     }

@@ -15,12 +15,12 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum NominalError {
     /// The file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating-system error.
-        source: std::io::Error,
+        /// The operating-system error (in the message, not chained, so that it is said once).
+        error: std::io::Error,
     },
     /// The TOML does not parse or lacks a field.
     #[error("{path}:{line}:{column}: {message}")]
@@ -191,9 +191,9 @@ pub fn zoh_discretise(num: &[f64], den: &[f64], dt_s: f64) -> Result<DiscreteTf,
 }
 
 fn read_text(path: &Path) -> Result<String, NominalError> {
-    std::fs::read_to_string(path).map_err(|source| NominalError::Io {
+    std::fs::read_to_string(path).map_err(|error| NominalError::Io {
         path: path.to_owned(),
-        source,
+        error,
     })
 }
 
