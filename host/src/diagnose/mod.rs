@@ -438,7 +438,12 @@ fn within_resolution(ctx: &Context, before: f64) -> bool {
     ctx.y_coarse.is_none()
         && ctx
             .y_lattice
-            .is_some_and(|(step, _)| before <= RESOLUTION_MARGIN * step / 12f64.sqrt())
+            .is_some_and(|(step, _)| within_reading(before, step))
+}
+
+/// Whether an error of `rms` is within the rounding error of a reading of `step`.
+fn within_reading(rms: f64, step: f64) -> bool {
+    rms <= RESOLUTION_MARGIN * step / 12f64.sqrt()
 }
 
 /// Whether the nominal's held-out residual counts as noise.
@@ -450,8 +455,6 @@ fn is_white(tests: &ResidualTests, within_resolution: bool) -> bool {
 struct References {
     /// The nominal's held-out gap.
     gap: Gap,
-    /// The nominal's held-out RMS.
-    before: f64,
     /// Held-out RMS of the recalibrated nominal.
     recal_rms: f64,
     /// Held-out RMS of the flexible bound.
@@ -469,7 +472,6 @@ impl References {
         let [recal_rms, flex_rms] = bounds;
         Self {
             gap: Gap::of(before, hold),
-            before,
             recal_rms,
             flex_rms,
             user_nominal,
@@ -509,14 +511,7 @@ impl References {
 /// Rank the candidates and decide.
 fn judge<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
     rank(scored);
-    decide(
-        scored,
-        r.before,
-        r.recal_rms,
-        r.flex_rms,
-        r.user_nominal,
-        r.white,
-    )
+    decide(scored, r)
 }
 
 /// Diagnose against a seed plant's TOML (see [`seed`]).
@@ -570,10 +565,7 @@ fn diagnose_seed_plant(
     scored.extend(recalibrated.iter().map(|r| judged(r, recal_rms)));
     let residual_tests = location_before.tests();
     // The reading's floor is the plant's own sensor's count.
-    let white = is_white(
-        &residual_tests,
-        before <= RESOLUTION_MARGIN * sensor_lsb / 12f64.sqrt(),
-    );
+    let white = is_white(&residual_tests, within_reading(before, sensor_lsb));
     let references = References::new(hold, before, [recal_rms, flex_rms], true, white);
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
@@ -744,14 +736,9 @@ fn verdict(effect: &str, raw_confidence: f64, reduction: f64, reason: String) ->
 }
 
 /// The verdict from the ranked candidates and the two reference points; fills confidences.
-fn decide<M>(
-    scored: &mut [(Candidate, M)],
-    before: f64,
-    recal_rms: f64,
-    flex_rms: f64,
-    user_nominal: bool,
-    white: bool,
-) -> Verdict {
+fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
+    let (before, recal_rms, flex_rms) = (r.gap.rms, r.recal_rms, r.flex_rms);
+    let (user_nominal, white) = (r.user_nominal, r.white);
     let flex_red = reduction(before, flex_rms).max(0.0);
     // The nominal as given with one effect, as good as every candidate and the recalibration:
     // the simpler explanation.

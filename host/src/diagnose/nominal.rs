@@ -7,7 +7,7 @@ use super::model::{fit, Model, Scales, Structure, REFINE_PASSES};
 use super::seed::SeedNominal;
 use super::NominalSpec;
 use nalgebra::DMatrix;
-use plantlab_hil::plant::{PlantFileError, PlantSpec, KNOWN_PLANTS};
+use plantlab_hil::plant::{line_column, PlantFileError, PlantSpec, KNOWN_PLANTS};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -296,13 +296,6 @@ fn transfer_function_of(text: &str, path: &Path, dt_s: f64) -> Result<DiscreteTf
         }
         None => zoh_discretise(&parsed.num, &parsed.den, dt_s).map_err(|m| field("den", m)),
     }
-}
-
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, column)
 }
 
 /// The nominal as a model of the common family (no constant term: the user's model has none).

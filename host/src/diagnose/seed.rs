@@ -12,7 +12,7 @@ use super::model::{rms_diff, Scales};
 use super::nominal::{fit_linear, NominalError};
 use super::{bic, reduction, Candidate, Pair, PAIR_GAIN};
 use plantlab_hil::effects::{EffectKind, EffectSet};
-use plantlab_hil::plant::PlantSpec;
+use plantlab_hil::plant::{Plant, PlantSpec};
 use std::collections::BTreeMap;
 
 /// A seed plant as the nominal, and which of its channels the record holds.
@@ -87,21 +87,31 @@ impl SeedNominal {
     /// (the lockstep's order); `None` when it cannot be built or diverges past `limit`.
     pub fn free_run(&self, spec: &PlantSpec, rec: &Record, limit: f64) -> Option<Vec<f64>> {
         let mut plant = spec.build().ok()?;
-        let mut drive = vec![0.0; plant.inputs()];
-        let mut out = vec![0.0; plant.outputs()];
-        let mut y = Vec::with_capacity(rec.len());
-        for &u in &rec.u {
-            plant.outputs_si(&mut out);
-            let v = *out.get(self.output)?;
-            if !(v.is_finite() && v.abs() <= limit) {
-                return None;
-            }
-            y.push(v);
-            *drive.get_mut(self.input)? = u;
-            plant.advance(&drive, rec.dt_s);
-        }
-        Some(y)
+        let within = |v: f64| (v.is_finite() && v.abs() <= limit).then_some(v);
+        outputs_along(plant.as_mut(), [self.input, self.output], rec, within)
     }
+}
+
+/// Output `channels[1]` of `plant` before each sample of `rec.u` is applied on input
+/// `channels[0]` (held `rec.dt_s`, the other inputs at 0; NaN for an output it lacks), each
+/// passed through `read`; `None` at the first it refuses, or for an input it lacks.
+fn outputs_along(
+    plant: &mut (dyn Plant + Send),
+    channels: [usize; 2],
+    rec: &Record,
+    mut read: impl FnMut(f64) -> Option<f64>,
+) -> Option<Vec<f64>> {
+    let [input, output] = channels;
+    let mut drive = vec![0.0; plant.inputs()];
+    let mut out = vec![0.0; plant.outputs()];
+    let mut y = Vec::with_capacity(rec.len());
+    for &u in &rec.u {
+        plant.outputs_si(&mut out);
+        y.push(read(out.get(output).copied().unwrap_or(f64::NAN))?);
+        *drive.get_mut(input)? = u;
+        plant.advance(&drive, rec.dt_s);
+    }
+    Some(y)
 }
 
 /// What the simulated machine `spec` records on `output` when driven on input 0 by `u` (held
@@ -117,21 +127,10 @@ pub fn simulated_record(
     let mut plant = spec.build()?;
     let sensor = plant.sensor(output);
     let mut noisy = plantlab_hil::sensor::NoisySensor::new(sensor, noise_seed);
-    let mut drive = vec![0.0; plant.inputs()];
-    let mut out = vec![0.0; plant.outputs()];
-    let y = u
-        .iter()
-        .map(|&uk| {
-            plant.outputs_si(&mut out);
-            let v = out.get(output).copied().unwrap_or(f64::NAN);
-            if let Some(d) = drive.first_mut() {
-                *d = uk;
-            }
-            plant.advance(&drive, dt_s);
-            f64::from(noisy.sample(v)) * sensor.lsb
-        })
-        .collect();
-    Ok(Record::new(spec.name(), dt_s, u.to_vec(), y))
+    let mut rec = Record::new(spec.name(), dt_s, u.to_vec(), Vec::new());
+    let read = |v: f64| Some(f64::from(noisy.sample(v)) * sensor.lsb);
+    rec.y = outputs_along(plant.as_mut(), [0, output], &rec, read).unwrap_or_default();
+    Ok(rec)
 }
 
 /// One fitted axis of an effect: its TOML key and its range (searched on a log scale when
@@ -392,11 +391,11 @@ pub(super) fn fit_effect(
     let on_input = base.placement(kind) == Some(plantlab_hil::effects::Placement::Input);
     let axes = axes(kind, sizes, on_input)?;
     let limit = sizes.divergence_limit(train);
-    let cost = |values: &[f64]| -> f64 {
+    let run = |values: &[f64]| {
         with_effect(base, kind, &axes, values)
             .and_then(|spec| nominal.free_run(&spec, train, limit))
-            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &train.y))
     };
+    let cost = |values: &[f64]| run(values).map_or(f64::INFINITY, |sim| rms_diff(&sim, &train.y));
     let to_values =
         |x: &[f64]| -> Vec<f64> { axes.iter().zip(x).map(|(a, &v)| a.value(v)).collect() };
     let (best_x, best_cost) = if kind == EffectKind::Delay {
@@ -450,9 +449,6 @@ pub(super) fn fit_effect(
     }
     // Whole periods and a rounding step have no local slope to measure a spread by.
     if !matches!(kind, EffectKind::Delay | EffectKind::Quantization) {
-        let run = |v: &[f64]| {
-            with_effect(base, kind, &axes, v).and_then(|spec| nominal.free_run(&spec, train, limit))
-        };
         for (a, std) in axes
             .iter()
             .zip(standard_deviations(&run, &values, &axes, train).unwrap_or_default())
