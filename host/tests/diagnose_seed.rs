@@ -150,6 +150,13 @@ fn the_command_line_takes_a_seed_plant_toml() {
     assert!((delay - 0.005).abs() < 1e-9, "{delay}");
 }
 
+/// Exit code and standard error of `plantlab diagnose` on `real` against the nominal `model`.
+fn refusal(real: &Path, model: &Path) -> (i32, String) {
+    let (real, model) = (real.to_str().unwrap(), model.to_str().unwrap());
+    let (code, _, err) = plantlab(&["diagnose", "--real", real, "--nominal", model]);
+    (code, err)
+}
+
 #[test]
 fn a_bad_seed_plant_toml_is_refused_with_where() {
     let dir = scratch("bad");
@@ -157,13 +164,7 @@ fn a_bad_seed_plant_toml_is_refused_with_where() {
     write_csv(&real, &machine_record(&[], &random_steps(1000, 4), 4));
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "kind = \"piezo_actuator\"\na0_per_s2 = \"fast\"\n").unwrap();
-    let (code, _, err) = plantlab(&[
-        "diagnose",
-        "--real",
-        real.to_str().unwrap(),
-        "--nominal",
-        bad.to_str().unwrap(),
-    ]);
+    let (code, err) = refusal(&real, &bad);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("bad.toml:2:"), "{err}");
     let negative = dir.join("negative.toml");
@@ -173,13 +174,7 @@ fn a_bad_seed_plant_toml_is_refused_with_where() {
         actuator.replace("stroke_m = 558.3e-6", "stroke_m = -1.0"),
     )
     .unwrap();
-    let (code, _, err) = plantlab(&[
-        "diagnose",
-        "--real",
-        real.to_str().unwrap(),
-        "--nominal",
-        negative.to_str().unwrap(),
-    ]);
+    let (code, err) = refusal(&real, &negative);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("stroke_m"), "{err}");
     let three = nominal::read_nominal(Path::new(ACTUATOR_TOML), 1e-3, Some(3));
