@@ -57,7 +57,7 @@ impl<T: Transport> Link<T> {
     pub fn send(&mut self, frame: &Frame) -> Result<(), LinkError> {
         let n = frame.encode(&mut self.tx).map_err(|e| LinkError::Io {
             what: "encode frame".into(),
-            source: std::io::Error::other(e),
+            error: std::io::Error::other(e),
         })?;
         self.sent += 1;
         self.bytes.0 += n as u64;

@@ -112,7 +112,7 @@ impl Qemu {
     pub fn launch(elf: &Path, opts: &QemuOptions) -> Result<Self, LinkError> {
         let io = |what: &str| {
             let what = what.to_string();
-            move |source| LinkError::Io { what, source }
+            move |error| LinkError::Io { what, error }
         };
         let listener = TcpListener::bind("127.0.0.1:0").map_err(io("bind a local TCP port"))?;
         let port = listener
@@ -140,7 +140,7 @@ impl Qemu {
             } else {
                 LinkError::Io {
                     what: format!("cannot start {}", opts.program.display()),
-                    source: e,
+                    error: e,
                 }
             }
         })?;
@@ -208,9 +208,9 @@ pub struct ImageSize {
 /// Read the section sizes of an ELF image (what `size`/`cargo size` report).
 pub fn image_size(elf: &Path) -> Result<ImageSize, LinkError> {
     use object::{Object, ObjectSection};
-    let data = std::fs::read(elf).map_err(|source| LinkError::Io {
+    let data = std::fs::read(elf).map_err(|error| LinkError::Io {
         what: format!("read {}", elf.display()),
-        source,
+        error,
     })?;
     let file = object::File::parse(&*data)
         .map_err(|e| LinkError::Firmware(format!("{} is not an ELF image: {e}", elf.display())))?;

@@ -10,20 +10,20 @@ use std::time::{Duration, Instant};
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
     /// An I/O error on the transport.
-    #[error("{what}: {source}")]
+    #[error("{what}: {error}")]
     Io {
         /// What was being done.
         what: String,
         /// Cause.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The serial port could not be opened.
-    #[error("cannot open serial port `{port}`: {source}")]
+    #[error("cannot open serial port `{port}`: {error}")]
     SerialOpen {
         /// The port path.
         port: String,
         /// Cause.
-        source: serialport::Error,
+        error: serialport::Error,
     },
     /// The QEMU executable is not installed.
     #[error(
@@ -235,9 +235,9 @@ pub type SerialTransport = StreamTransport<Box<dyn serialport::SerialPort>>;
 impl TcpTransport {
     /// Connect to a listening QEMU (`-serial tcp:ADDR,server=on,wait=on,nodelay=on`).
     pub fn connect(addr: &str, timeout: Duration) -> Result<Self, LinkError> {
-        let io = |source| LinkError::Io {
+        let io = |error| LinkError::Io {
             what: format!("cannot connect to {addr}"),
-            source,
+            error,
         };
         let mut last = None;
         let deadline = Instant::now() + timeout;
@@ -262,9 +262,9 @@ impl TcpTransport {
             .peer_addr()
             .map(|a| a.to_string())
             .unwrap_or_else(|_| "?".into());
-        stream.set_nodelay(true).map_err(|source| LinkError::Io {
+        stream.set_nodelay(true).map_err(|error| LinkError::Io {
             what: "cannot set TCP_NODELAY".into(),
-            source,
+            error,
         })?;
         Ok(Self { stream, peer })
     }
@@ -276,9 +276,9 @@ impl SerialTransport {
         let stream = serialport::new(path, baud)
             .timeout(Duration::from_millis(100))
             .open()
-            .map_err(|source| LinkError::SerialOpen {
+            .map_err(|error| LinkError::SerialOpen {
                 port: path.to_string(),
-                source,
+                error,
             })?;
         Ok(Self {
             stream,
@@ -289,12 +289,10 @@ impl SerialTransport {
 
 impl<S: TimedStream> Transport for StreamTransport<S> {
     fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
-        self.stream
-            .write_all(bytes)
-            .map_err(|source| LinkError::Io {
-                what: format!("send to {}", self.peer),
-                source,
-            })
+        self.stream.write_all(bytes).map_err(|error| LinkError::Io {
+            what: format!("send to {}", self.peer),
+            error,
+        })
     }
 
     fn recv(&mut self, buf: &mut [u8], deadline: Instant) -> Result<usize, LinkError> {
@@ -305,15 +303,15 @@ impl<S: TimedStream> Transport for StreamTransport<S> {
         let _ = self.stream.set_read_wait(left);
         let closed = || LinkError::Io {
             what: format!("receive from {}", self.peer),
-            source: ErrorKind::UnexpectedEof.into(),
+            error: ErrorKind::UnexpectedEof.into(),
         };
         match self.stream.read(buf) {
             Ok(0) if S::ZERO_READ_IS_EOF => Err(closed()),
             Ok(n) => Ok(n),
             Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Ok(0),
-            Err(source) => Err(LinkError::Io {
+            Err(error) => Err(LinkError::Io {
                 what: format!("receive from {}", self.peer),
-                source,
+                error,
             }),
         }
     }
@@ -652,5 +650,29 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
 
     fn describe(&self) -> String {
         (**self).describe()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The operating-system error is in the message once, and not chained again as a source
+    /// (which `{e:#}` would print a second time).
+    #[test]
+    fn a_link_error_states_its_cause_once() {
+        let refused = TcpTransport::connect("127.0.0.1:1", Duration::from_millis(200));
+        let Err(error) = refused else {
+            panic!("port 1 accepted a connection");
+        };
+        assert!(std::error::Error::source(&error).is_none(), "{error:?}");
+        let message = error.to_string();
+        assert!(message.contains("127.0.0.1:1"), "{message}");
+        assert_eq!(message.matches("os error").count(), 1, "{message}");
+        let Err(error) = SerialTransport::open("/dev/no-such-port", 115_200) else {
+            panic!("a missing device opened");
+        };
+        assert!(std::error::Error::source(&error).is_none(), "{error:?}");
+        assert!(error.to_string().contains("/dev/no-such-port"), "{error}");
     }
 }
