@@ -187,13 +187,15 @@ fn breakdowns_cover_the_gap() {
 }
 
 /// The logarithmic creep law on the input: `per_decade` of the drive again, relaxing through one
-/// first-order element a decade of time constant (0.01 s … 10 s).
-fn creeping(u: &[f64], per_decade: f64) -> Vec<f64> {
+/// first-order element a decade of time constant (0.01 s … 10 s), from rest at zero drive or
+/// settled at the first input.
+fn creeping(u: &[f64], per_decade: f64, from_rest: bool) -> Vec<f64> {
     let poles: Vec<f64> = [0.01, 0.1, 1.0, 10.0]
         .iter()
         .map(|tau: &f64| (-DT_S / tau).exp())
         .collect();
-    let mut z = vec![0.0; poles.len()];
+    let settled = if from_rest { 0.0 } else { per_decade * u[0] };
+    let mut z = vec![settled; poles.len()];
     u.iter()
         .map(|&x| {
             for (zi, p) in z.iter_mut().zip(&poles) {
@@ -205,19 +207,24 @@ fn creeping(u: &[f64], per_decade: f64) -> Vec<f64> {
 }
 
 #[test]
-fn logarithmic_creep_is_named_with_its_decades() {
-    let tf = plant();
-    let u = excitation(N, 7);
-    let mut real = record(&tf, &creeping(&u, 0.05), |x| x, 0.002, 8);
-    real.u = u;
-    let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
-    assert_eq!(d.verdict.effect, "creep", "{:#?}", d.candidates);
-    let creep = &d.candidates[0];
-    assert_eq!(creep.variant, "logarithmic, an element a decade");
-    // The decades' placement is weakly identified on 4 s of steps: within a factor of 5.
-    let tau = creep.params["tau_s"];
-    assert!((0.002..0.05).contains(&tau), "{:?}", creep.params);
-    assert!(d.verdict.reduction > 0.8, "{:#?}", d.verdict);
+fn logarithmic_creep_is_named_with_its_decades_and_its_start() {
+    for (from_rest, variant) in [
+        (false, "logarithmic, an element a decade"),
+        (true, "logarithmic, from rest at zero drive"),
+    ] {
+        let tf = plant();
+        let u = excitation(N, 7);
+        let mut real = record(&tf, &creeping(&u, 0.05, from_rest), |x| x, 0.002, 8);
+        real.u = u;
+        let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
+        assert_eq!(d.verdict.effect, "creep", "{:#?}", d.candidates);
+        let creep = &d.candidates[0];
+        assert_eq!(creep.variant, variant, "{:#?}", d.candidates);
+        // The decades' placement is weakly identified on 4 s of steps: within a factor of 5.
+        let tau = creep.params["tau_s"];
+        assert!((0.002..0.05).contains(&tau), "{:?}", creep.params);
+        assert!(d.verdict.reduction > 0.8, "{:#?}", d.verdict);
+    }
 }
 
 #[test]

@@ -19,12 +19,12 @@ pub const BINS: usize = 5;
 pub struct Table(pub [[f64; BINS]; KINDS]);
 
 /// The table measured by the full suite (`cargo run --release -- diagnose-suite`, 198 cases,
-/// 2026-12-17; its "calibration table" line).
+/// 2026-12-18; its "calibration table" line).
 pub const SUITE: Table = Table([
-    [0.915, 0.915, 0.913, 0.901, 0.960],
-    [0.826, 0.551, 0.826, 0.826, 0.893],
-    [0.333, 0.333, 0.333, 0.333, 0.222],
-    [0.938, 0.938, 0.991, 0.938, 0.969],
+    [0.951, 0.967, 0.964, 0.905, 0.962],
+    [0.913, 0.609, 0.913, 0.913, 0.992],
+    [0.500, 0.500, 0.500, 0.500, 0.500],
+    [0.947, 0.947, 0.993, 0.947, 0.982],
 ]);
 
 /// The kind of a verdict (row of a [`Table`]).

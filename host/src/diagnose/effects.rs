@@ -3,8 +3,8 @@
 
 use super::data::Record;
 use super::model::{
-    fit_from, Exogenous, Feedback, Fitted, InputMap, Model, OutputMap, Scales, Structure,
-    REFINE_PASSES,
+    fit_from, refine_from, Exogenous, Feedback, Fitted, InputMap, Model, OutputMap, Scales,
+    Structure, REFINE_PASSES,
 };
 use std::collections::BTreeMap;
 
@@ -456,7 +456,13 @@ impl Augmentation for Effect {
             }
             Effect::Delay => vec!["samples"; MAX_EXTRA_DELAY],
             Effect::CubicStiffness => vec!["about the record's centre", "about y = 0"],
-            Effect::Creep => vec!["one element", "logarithmic, an element a decade"],
+            // From rest only in the logarithmic law: one element from rest is an input lag's
+            // start-up from zero drive, which is not creep.
+            Effect::Creep => vec![
+                "one element",
+                "logarithmic, an element a decade",
+                "logarithmic, from rest at zero drive",
+            ],
             _ => vec![""],
         }
     }
@@ -480,16 +486,25 @@ impl Augmentation for Effect {
                 }
             }
             Effect::Saturation => {
+                // A limit at the training range's edge was never reached there: it is left open
+                // (else the held-out part would be clipped at the training's extreme).
+                let limit = |edge: f64, span: f64, inward: f64| {
+                    if span > 0.0 {
+                        edge + inward * span
+                    } else {
+                        inward * f64::NEG_INFINITY
+                    }
+                };
                 let (lo_span, hi_span) = (p[0] * 0.45, p[1] * 0.45);
                 if variant == 0 {
                     s.input = InputMap::Saturation {
-                        lo: u0 + lo_span * du,
-                        hi: u1 - hi_span * du,
+                        lo: limit(u0, lo_span * du, 1.0),
+                        hi: limit(u1, hi_span * du, -1.0),
                     };
                 } else {
                     s.output = OutputMap::Clip {
-                        lo: y0 + lo_span * dy - 0.01 * dy,
-                        hi: y1 - hi_span * dy + 0.01 * dy,
+                        lo: limit(y0 - 0.01 * dy, lo_span * dy, 1.0),
+                        hi: limit(y1 + 0.01 * dy, hi_span * dy, -1.0),
                     };
                 }
             }
@@ -543,6 +558,7 @@ impl Augmentation for Effect {
             }
             Effect::Creep => {
                 // One element's time constant, or the shortest of the decades, samples.
+                // Variant 2 is variant 1 started at rest at zero drive.
                 let (tau, elements) = if variant == 0 {
                     (log_span(p[0], 20.0, 20_000.0), 1)
                 } else {
@@ -552,6 +568,7 @@ impl Augmentation for Effect {
                     poles: (0..elements)
                         .map(|i| pole(tau * 10f64.powi(i as i32)))
                         .collect(),
+                    from_rest: variant >= 2,
                 })
             }
             Effect::Resonance if ctx.keeps_nominal() => {
@@ -628,8 +645,13 @@ impl Augmentation for Effect {
             }
             (Effect::Saturation, InputMap::Saturation { lo, hi }, ..)
             | (Effect::Saturation, _, OutputMap::Clip { lo, hi }, ..) => {
-                put("lower", *lo);
-                put("upper", *hi);
+                // An open limit (never reached in training) is not reported.
+                if lo.is_finite() {
+                    put("lower", *lo);
+                }
+                if hi.is_finite() {
+                    put("upper", *hi);
+                }
             }
             (Effect::DeadZone, InputMap::DeadZone { center, width }, ..) => {
                 put("center", *center);
@@ -691,7 +713,7 @@ impl Augmentation for Effect {
                 put("frequency_hz", wn / std::f64::consts::TAU);
                 put("damping_ratio", -re / (wn * ctx.dt_s).max(1e-300));
             }
-            (Effect::Creep, _, _, _, Some(Exogenous::SlowFilter { poles })) => {
+            (Effect::Creep, _, _, _, Some(Exogenous::SlowFilter { poles, .. })) => {
                 let tau_s = |pole: &f64| -ctx.dt_s / pole.ln();
                 put("tau_s", poles.first().map_or(0.0, tau_s));
                 if poles.len() > 1 {
@@ -968,25 +990,49 @@ pub fn fit_flexible(ctx: &Context, train: &Record) -> Option<Fitted> {
 }
 
 /// The nominal's own structure refitted (with a constant term): what recalibration alone gives.
-/// The fit starts from the nominal's poles and again from those of each of `starts` (fits whose
-/// free run came closer to the data: the criterion of lightly damped dynamics has many basins,
-/// and a recalibration stuck in another one than the machine's would pass for an effect); the
-/// lowest training error wins.
+/// The fit starts from the nominal's poles, again from those of each of `starts` (the effects'
+/// refits: the criterion of lightly damped dynamics has many basins, and a recalibration stuck
+/// in another one than the machine's would pass for an effect), and is refined from each start's
+/// own linear part; the lowest training error wins.
 pub fn fit_recalibrated(ctx: &Context, train: &Record, starts: &[&Fitted]) -> Option<Fitted> {
-    let na = ctx.base.na;
+    let (na, nb) = (ctx.base.na, ctx.base.nb);
+    let from_poles = starts
+        .iter()
+        .filter(|f| f.model.structure.na == na)
+        .map(|f| {
+            Context {
+                nominal_poles: f.model.theta[..na].to_vec(),
+                ..ctx.clone()
+            }
+            .fit(&ctx.base, train, FINAL_PASSES)
+        });
+    // A start's own linear part (poles, input taps, constant): a fit whose effect came out
+    // negligible is the recalibration in another basin, and refining it there keeps that.
+    let from_linear_part = starts
+        .iter()
+        .filter(|f| (f.model.structure.na, f.model.structure.nb) == (na, nb))
+        .map(|f| {
+            let theta = &f.model.theta;
+            let bias = if f.model.structure.bias {
+                theta.last().copied().unwrap_or(0.0)
+            } else {
+                0.0
+            };
+            let mut linear = theta[..na + nb].to_vec();
+            linear.push(bias);
+            refine_from(
+                Model {
+                    structure: ctx.base.clone(),
+                    theta: linear,
+                    scales: ctx.scales,
+                },
+                train,
+                FINAL_PASSES,
+            )
+        });
     std::iter::once(ctx.fit(&ctx.base, train, FINAL_PASSES))
-        .chain(
-            starts
-                .iter()
-                .filter(|f| f.model.structure.na == na)
-                .map(|f| {
-                    Context {
-                        nominal_poles: f.model.theta[..na].to_vec(),
-                        ..ctx.clone()
-                    }
-                    .fit(&ctx.base, train, FINAL_PASSES)
-                }),
-        )
+        .chain(from_poles)
+        .chain(from_linear_part)
         .flatten()
         .min_by(|a, b| a.train_rms.total_cmp(&b.train_rms))
 }
@@ -1052,6 +1098,29 @@ mod tests {
         fn no_stage_in_a_reading_alone(f in 0.002f64..0.02) {
             let y = staged_reading(1.7e-4, 1.0, 0.0, f);
             prop_assert_eq!(coarse_stage(&y, (1.7e-4, 0.0)), None);
+        }
+    }
+
+    /// A saturation limit at the training range's edge (never reached there) is left open, so
+    /// that the held-out part is not clipped at the training's extreme; the other stays inside.
+    #[test]
+    fn a_saturation_limit_not_reached_in_training_is_open() {
+        let u: Vec<f64> = (0..400).map(|k| (k as f64 * 0.05).sin()).collect();
+        let train = Record::new("train", 0.01, u.clone(), u);
+        let ctx = Context::new(Structure::linear(1, 1, 1), &train, Scales::of(&train));
+        match Effect::Saturation.build(&ctx, &[0.0, 0.5], 0).input {
+            InputMap::Saturation { lo, hi } => {
+                assert_eq!(lo, f64::NEG_INFINITY);
+                assert!(hi.is_finite() && hi < 1.0, "{hi}");
+            }
+            other => panic!("input saturation expected, got {other:?}"),
+        }
+        match Effect::Saturation.build(&ctx, &[0.5, 0.0], 1).output {
+            OutputMap::Clip { lo, hi } => {
+                assert!(lo.is_finite() && lo > -1.0, "{lo}");
+                assert_eq!(hi, f64::INFINITY);
+            }
+            other => panic!("output clip expected, got {other:?}"),
         }
     }
 

@@ -215,9 +215,6 @@ pub(crate) const PAIR_GAIN: f64 = 0.6;
 /// included) as the verdict.
 pub const KEPT_TOLERANCE: f64 = 0.1;
 
-/// Refitted effects (the closest on the training part) whose poles also start a recalibration.
-const RECALIBRATION_STARTS: usize = 2;
-
 /// Effects that extend another: (extension, the effect it contains).
 const EXTENSIONS: [(&str, &str); 2] = [
     ("stribeck_friction", "coulomb_friction"),
@@ -291,14 +288,12 @@ pub fn diagnose(
         fits.extend(fit_in_parallel(&ALL_EFFECTS, &kept, train));
     }
     let recalibrated = {
-        let mut closest: Vec<&Fitted> = fits
+        let refitted: Vec<&Fitted> = fits
             .iter()
             .filter(|f| !f.nominal_kept)
             .map(|f| &f.fitted)
             .collect();
-        closest.sort_by(|a, b| a.train_rms.total_cmp(&b.train_rms));
-        closest.truncate(RECALIBRATION_STARTS);
-        fit_recalibrated(&ctx, train, &closest)
+        fit_recalibrated(&ctx, train, &refitted)
     };
     fits.retain_mut(|f| {
         f.effect != effects::Effect::Resonance
@@ -358,7 +353,14 @@ pub fn diagnose(
     }
     let residual_tests = location_before.tests();
     let white = is_white(&residual_tests, within_resolution);
-    let references = References::new(hold, before, [recal_rms, flex_rms], user_nominal, white);
+    let reading_step = ctx.y_lattice.map_or(0.0, |(step, _)| step);
+    let references = References::new(
+        hold,
+        before,
+        [recal_rms, flex_rms],
+        (user_nominal, white),
+        reading_step,
+    );
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
     let chosen = verdicts_fit
@@ -443,7 +445,13 @@ fn within_resolution(ctx: &Context, before: f64) -> bool {
 
 /// Whether an error of `rms` is within the rounding error of a reading of `step`.
 fn within_reading(rms: f64, step: f64) -> bool {
-    rms <= RESOLUTION_MARGIN * step / 12f64.sqrt()
+    rms <= reading_floor(step)
+}
+
+/// The RMS error within which a model's free run matches a reading of `step` (its rounding
+/// error, with a margin): differences below it are the reading's, not evidence.
+fn reading_floor(step: f64) -> f64 {
+    RESOLUTION_MARGIN * step / 12f64.sqrt()
 }
 
 /// Whether the nominal's held-out residual counts as noise.
@@ -463,12 +471,21 @@ struct References {
     user_nominal: bool,
     /// Whether the nominal's residual counts as noise.
     white: bool,
+    /// Held-out RMS within which a model matches the reading (its rounding error; 0 when the
+    /// reading's step is unknown): a fit that gets there is as good as any other.
+    reading_floor: f64,
 }
 
 impl References {
     /// The references of a nominal `before` RMS off `hold`, with the recalibrated and flexible
-    /// held-out RMS `bounds`.
-    fn new(hold: &Record, before: f64, bounds: [f64; 2], user_nominal: bool, white: bool) -> Self {
+    /// held-out RMS `bounds`, read in steps of `reading_step` (0: unknown).
+    fn new(
+        hold: &Record,
+        before: f64,
+        bounds: [f64; 2],
+        (user_nominal, white): (bool, bool),
+        reading_step: f64,
+    ) -> Self {
         let [recal_rms, flex_rms] = bounds;
         Self {
             gap: Gap::of(before, hold),
@@ -476,6 +493,7 @@ impl References {
             flex_rms,
             user_nominal,
             white,
+            reading_floor: reading_floor(reading_step),
         }
     }
 
@@ -566,7 +584,13 @@ fn diagnose_seed_plant(
     let residual_tests = location_before.tests();
     // The reading's floor is the plant's own sensor's count.
     let white = is_white(&residual_tests, within_reading(before, sensor_lsb));
-    let references = References::new(hold, before, [recal_rms, flex_rms], true, white);
+    let references = References::new(
+        hold,
+        before,
+        [recal_rms, flex_rms],
+        (true, white),
+        sensor_lsb,
+    );
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
     let pair = verdicts_fit
@@ -740,12 +764,13 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
     let (before, recal_rms, flex_rms) = (r.gap.rms, r.recal_rms, r.flex_rms);
     let (user_nominal, white) = (r.user_nominal, r.white);
     let flex_red = reduction(before, flex_rms).max(0.0);
-    // The nominal as given with one effect, as good as every candidate and the recalibration:
-    // the simpler explanation.
+    // The nominal as given with one effect, as good as every candidate and the recalibration
+    // (or matching the reading to its rounding): the simpler explanation.
     let refit_best = scored
         .iter()
         .map(|c| c.0.holdout_rms_after)
         .fold(recal_rms, f64::min);
+    let as_good = ((1.0 + KEPT_TOLERANCE) * refit_best).max(r.reading_floor);
     // Simpler also means fewer parameters than the recalibration has.
     let recal_params = scored
         .iter()
@@ -757,7 +782,7 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
             .position(|c| {
                 c.0.nominal_kept
                     && c.0.n_params < recal_params
-                    && c.0.holdout_rms_after <= (1.0 + KEPT_TOLERANCE) * refit_best
+                    && c.0.holdout_rms_after <= as_good
                     && c.0.reduction >= NOISE_FLOOR_REDUCTION
                     && c.0.reduction >= EXPLAINED_SHARE * flex_red
             })
@@ -808,15 +833,19 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
         return verdict("unknown", 0.0, 0.0, "no candidate could be fitted".into());
     };
     if kept_first {
+        let how_close = if best.holdout_rms_after <= (1.0 + KEPT_TOLERANCE) * refit_best {
+            format!("within {:.0} % of every refit", KEPT_TOLERANCE * 100.0)
+        } else {
+            "to within the reading's rounding error, beyond which no refit is evidence".into()
+        };
         return verdict(
             &best.effect,
             best.confidence,
             best.reduction,
             format!(
-                "{} on the nominal as given closes {:.1} % of the held-out gap, within {:.0} % of every refit (recalibrated {:.1} %, flexible bound {:.1} %)",
+                "{} on the nominal as given closes {:.1} % of the held-out gap, {how_close} (recalibrated {:.1} %, flexible bound {:.1} %)",
                 best.effect,
                 best_red * 100.0,
-                KEPT_TOLERANCE * 100.0,
                 reduction(before, recal_rms) * 100.0,
                 flex_red * 100.0
             ),
@@ -864,4 +893,69 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
             flex_red * 100.0
         ),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A candidate `effect` whose held-out RMS falls from `before` to `after`.
+    fn candidate(effect: &str, before: f64, after: f64, kept: bool, n_params: usize) -> Candidate {
+        Candidate {
+            effect: effect.into(),
+            variant: String::new(),
+            params: BTreeMap::new(),
+            holdout_rms_after: after,
+            reduction: reduction(before, after),
+            delta_bic: -1.0,
+            n_params,
+            nominal_kept: kept,
+            confidence: 0.0,
+            evidence: Vec::new(),
+        }
+    }
+
+    /// The verdict on candidates `(effect, held-out RMS after, nominal kept)` against a nominal
+    /// 1.0 off, a recalibration `recal` off and a reading of `step`.
+    fn verdict_of(candidates: &[(&str, f64, bool)], recal: f64, step: f64) -> Verdict {
+        let before = 1.0;
+        let hold = Record::new(
+            "hold",
+            0.01,
+            vec![0.0; 100],
+            (0..100).map(f64::from).collect(),
+        );
+        let mut scored: Vec<(Candidate, ())> = candidates
+            .iter()
+            .map(|&(e, after, kept)| {
+                (
+                    candidate(e, before, after, kept, if kept { 2 } else { 12 }),
+                    (),
+                )
+            })
+            .chain([(
+                candidate("parameter_mismatch", before, recal, false, 10),
+                (),
+            )])
+            .collect();
+        let refs = References::new(&hold, before, [recal, 0.5], (true, false), step);
+        judge(&mut scored, &refs)
+    }
+
+    /// The nominal as given with one effect that matches the reading to its rounding error is
+    /// the verdict, although a refit rounded to the reading goes further below that floor; with
+    /// a reading too fine for that, the refit below it wins.
+    #[test]
+    fn the_nominal_as_given_at_the_reading_floor_is_as_good_as_any_refit() {
+        let step = 0.1; // rounding error 0.029, floor 0.043
+        let candidates = [
+            ("actuator_lag", 0.042, true),
+            ("quantization", 0.030, false),
+        ];
+        let v = verdict_of(&candidates, 0.035, step);
+        assert_eq!(v.effect, "actuator_lag", "{}", v.reason);
+        assert!(v.reason.contains("rounding error"), "{}", v.reason);
+        let fine = verdict_of(&candidates, 0.035, 0.01);
+        assert_ne!(fine.effect, "actuator_lag", "{}", fine.reason);
+    }
 }

@@ -151,8 +151,13 @@ impl InputMap {
 }
 
 /// Run a first-order recursion `s_k = f(s_{k-1}, x_k)` from `s = x_0`.
-fn scan(x: &[f64], mut f: impl FnMut(f64, f64) -> f64) -> Vec<f64> {
-    let mut s = x.first().copied().unwrap_or(0.0);
+fn scan(x: &[f64], f: impl FnMut(f64, f64) -> f64) -> Vec<f64> {
+    scan_from(x, None, f)
+}
+
+/// [`scan`] from the state `start` (`None`: the first sample).
+fn scan_from(x: &[f64], start: Option<f64>, mut f: impl FnMut(f64, f64) -> f64) -> Vec<f64> {
+    let mut s = start.or(x.first().copied()).unwrap_or(0.0);
     x.iter()
         .map(|&v| {
             s = f(s, v);
@@ -181,6 +186,9 @@ pub enum Exogenous {
     SlowFilter {
         /// Discrete poles, close to 1.
         poles: Vec<f64>,
+        /// Whether the filters start at rest at zero drive (a machine switched on at the
+        /// record's start) rather than settled at the first input.
+        from_rest: bool,
     },
     /// Linear trend in time over the training span (drift).
     Trend,
@@ -223,11 +231,14 @@ impl Exogenous {
                     }
                 })
                 .collect(),
-            Exogenous::SlowFilter { poles } => {
+            Exogenous::SlowFilter { poles, from_rest } => {
                 let weight = 1.0 / poles.len() as f64;
                 let mut sum = vec![0.0; scaled.len()];
+                let rest = -s.u_center / s.u_scale;
                 for pole in poles {
-                    let element = scan(&scaled, |st, x| pole * st + (1.0 - pole) * x);
+                    let element = scan_from(&scaled, from_rest.then_some(rest), |st, x| {
+                        pole * st + (1.0 - pole) * x
+                    });
                     for (a, e) in sum.iter_mut().zip(element) {
                         *a += weight * e;
                     }
@@ -664,7 +675,9 @@ impl Structure {
         let used: Vec<usize> = (self.start().max(from)..n)
             .filter(|&k| match self.output {
                 OutputMap::Clip { lo, hi } => {
-                    let margin = 1e-3 * (hi - lo).abs();
+                    // An open side (infinite) takes its margin from the output's spread.
+                    let span = (hi - lo).abs();
+                    let margin = 1e-3 * if span.is_finite() { span } else { s.y_scale };
                     rec.y[k] < hi - margin && rec.y[k] > lo + margin
                 }
                 OutputMap::Identity | OutputMap::Quantize { .. } => true,
@@ -1107,6 +1120,20 @@ pub fn fit_from(
     }
     refine_output_error(&mut best, train, gauss_newton_steps(passes), kept.len());
     Some(best)
+}
+
+/// The output-error refinement of a fit with `passes` passes, started at `model` itself (no
+/// passes before it): e.g. a linear model started at the linear part of a richer fit. `None`
+/// when `model` does not run on `train`.
+pub fn refine_from(model: Model, train: &Record, passes: usize) -> Option<Fitted> {
+    let train_rms = settled_rms(&model.simulate(train)?, &train.y);
+    let mut fitted = Fitted {
+        std: vec![0.0; model.theta.len()],
+        model,
+        train_rms,
+    };
+    refine_output_error(&mut fitted, train, gauss_newton_steps(passes), 0);
+    Some(fitted)
 }
 
 /// Gauss–Newton steps after the passes of a fit: the passes land near the output-error optimum,

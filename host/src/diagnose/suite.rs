@@ -13,11 +13,11 @@
 //! diagnosed in the loop they were recorded in, which the suite does not cover.
 
 use super::calibration::{bin, Table, BINS};
-use super::data::Record;
-use super::model::Scales;
+use super::data::{split, Record};
+use super::model::{rms_diff, Scales};
 use super::nominal::fit_linear_of_order;
 use super::seed::SeedNominal;
-use super::{diagnose, DiagnoseError, Diagnosis, NominalSpec};
+use super::{diagnose, DiagnoseError, Diagnosis, NominalSpec, NOISE_FLOOR_REDUCTION};
 use plantlab_hil::effects::{EffectKind, EffectSet};
 use plantlab_hil::plant::PlantSpec;
 use rand::{Rng, SeedableRng};
@@ -398,17 +398,37 @@ pub struct CaseResult {
     pub reason: String,
     /// Why the case could not be diagnosed (the diagnosis refused it).
     pub error: Option<String>,
+    /// RMS of what the case's effects change in the held-out output, in the output's unit: the
+    /// record against the same machine, input and noise with no effect (`None` for a clean case).
+    pub held_out_trace: Option<f64>,
+    /// The verdict the case is scored against: the truth, or `none` when the effects leave no
+    /// trace on the held-out output (see [`unexercised_trace_share`]).
+    pub expected: String,
+}
+
+/// Share of the sensor's floor (RMS of its noise and rounding) below which a case's held-out
+/// trace is not exercised: on top of that floor it raises the held-out error by less than
+/// 1/(1 − 10 %), so even a perfect model of the effect would not reach the
+/// [`NOISE_FLOOR_REDUCTION`] the diagnosis asks before it names anything (e.g. a saturation whose
+/// held-out input stays inside its limits). Such a case expects `none`.
+pub fn unexercised_trace_share() -> f64 {
+    ((1.0 - NOISE_FLOOR_REDUCTION).powi(-2) - 1.0).sqrt()
 }
 
 impl CaseResult {
-    /// The verdict names the truth.
+    /// The verdict is the expected one.
     pub fn hit(&self) -> bool {
-        self.verdict == self.case.truth
+        self.verdict == self.expected
     }
 
-    /// The truth is among the verdict and the first three candidates.
+    /// The expected verdict is among the verdict and the first three candidates.
     pub fn in_top3(&self) -> bool {
-        self.hit() || self.top3.contains(&self.case.truth)
+        self.hit() || self.top3.contains(&self.expected)
+    }
+
+    /// Whether the case's effects leave no trace on the held-out output.
+    pub fn unexercised(&self) -> bool {
+        self.expected != self.case.truth
     }
 }
 
@@ -462,9 +482,16 @@ pub struct SuiteSummary {
     pub schema: String,
     /// Single-effect, clean and parameter-only cases judged.
     pub cases: usize,
-    /// Share of those whose verdict is the truth.
+    /// Share of those whose verdict is the expected one (the truth, or `none` for a case whose
+    /// effects leave no trace on the held-out output).
     pub top1: f64,
-    /// Share whose truth is among the verdict and the first three candidates.
+    /// Share whose verdict is the truth, also for the cases whose effects leave no trace on the
+    /// held-out output (a stricter score than any held-out judgement can reach).
+    pub top1_against_truth: f64,
+    /// Single-effect and parameter-only cases whose effects leave no trace on the held-out
+    /// output (see [`unexercised_trace_share`]).
+    pub unexercised_cases: usize,
+    /// Share whose expected verdict is among the verdict and the first three candidates.
     pub top3: f64,
     /// Share of clean cases whose verdict names an effect (not `none`, `unknown` or
     /// `parameter_mismatch`).
@@ -551,8 +578,13 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
     let named = |v: &str| !matches!(v, "none" | "unknown" | "parameter_mismatch");
     let mut confusion: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     for r in &singles {
+        let row = if r.unexercised() {
+            format!("{} (no held-out trace)", r.case.truth)
+        } else {
+            r.case.truth.clone()
+        };
         *confusion
-            .entry(r.case.truth.clone())
+            .entry(row)
             .or_default()
             .entry(r.verdict.clone())
             .or_default() += 1;
@@ -615,6 +647,8 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
         schema: SCHEMA.into(),
         cases: singles.len(),
         top1: share(&|r| r.hit(), &singles),
+        top1_against_truth: share(&|r| r.verdict == r.case.truth, &singles),
+        unexercised_cases: singles.iter().filter(|r| r.unexercised()).count(),
         top3: share(&|r| r.in_top3(), &singles),
         false_attribution_clean: share(&|r| named(&r.verdict), &clean),
         median_reduction_attributed: median(
@@ -641,11 +675,44 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
     }
 }
 
+/// The input of `case` on machine `m`.
+fn case_input(m: &Machine, case: &Case) -> Result<Vec<f64>, DiagnoseError> {
+    Ok(excitation(
+        m,
+        case.excitation,
+        drive_range(m)?,
+        RECORD_SAMPLES,
+        case.seed,
+    ))
+}
+
 /// The record of `case` on machine `m`.
 fn case_record(m: &Machine, case: &Case) -> Result<Record, DiagnoseError> {
-    let range = drive_range(m)?;
-    let u = excitation(m, case.excitation, range, RECORD_SAMPLES, case.seed);
-    play(m, &case.effects, &u, case.seed)
+    play(m, &case.effects, &case_input(m, case)?, case.seed)
+}
+
+/// The held-out RMS of what `case`'s effects change in the output of `rec` (its record): the
+/// same input and noise played into the machine with no effect, both split as the diagnosis
+/// splits them. `None` for a clean case.
+fn held_out_trace(m: &Machine, case: &Case, rec: &Record) -> Result<Option<f64>, DiagnoseError> {
+    if case.effects.is_empty() {
+        return Ok(None);
+    }
+    let clean = play(m, &[], &case_input(m, case)?, case.seed)?;
+    let held_out = |r: &Record| split(r.clone(), None).map(|s| s.holdout.y);
+    Ok(Some(rms_diff(&held_out(rec)?, &held_out(&clean)?)))
+}
+
+/// The verdict `case` is scored against, given its held-out trace.
+fn expected(m: &Machine, case: &Case, trace: Option<f64>) -> String {
+    let floor = m.spec.build().map_or(0.0, |p| {
+        let sensor = p.sensor(m.output);
+        sensor.noise_rms.hypot(sensor.lsb / 12f64.sqrt())
+    });
+    match trace {
+        Some(t) if t < unexercised_trace_share() * floor => "none".into(),
+        _ => case.truth.clone(),
+    }
 }
 
 /// Case `index` of the suite of `size` alone: the case, its record, and the diagnosis with its
@@ -674,9 +741,12 @@ pub fn diagnose_case(
 
 /// Diagnose one case against `nominal`.
 fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
-    let outcome = case_record(m, case).and_then(|rec| diagnose(rec, None, nominal));
+    let outcome = case_record(m, case).and_then(|rec| {
+        let trace = held_out_trace(m, case, &rec)?;
+        Ok((diagnose(rec, None, nominal)?.0, trace))
+    });
     match outcome {
-        Ok((d, _)) => CaseResult {
+        Ok((d, trace)) => CaseResult {
             verdict: d.verdict.effect.clone(),
             confidence: d.verdict.confidence,
             raw_confidence: d.verdict.raw_confidence,
@@ -691,6 +761,8 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
             parameter_error: parameter_error(case, &d),
             reason: d.verdict.reason.clone(),
             error: None,
+            held_out_trace: trace,
+            expected: expected(m, case, trace),
             case: case.clone(),
         },
         Err(e) => CaseResult {
@@ -703,6 +775,8 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
             parameter_error: None,
             reason: String::new(),
             error: Some(e.to_string()),
+            held_out_trace: None,
+            expected: case.truth.clone(),
             case: case.clone(),
         },
     }
@@ -792,13 +866,20 @@ pub fn confusion_table(s: &SuiteSummary) -> String {
     verdicts.sort();
     verdicts.dedup();
     let abbreviate = |v: &str| -> String { v.chars().take(9).collect() };
-    let mut out = format!("{:<26}", "truth \\ verdict");
+    let width = s
+        .confusion
+        .keys()
+        .map(|t| t.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(26);
+    let mut out = format!("{:<width$}", "truth \\ verdict");
     for v in &verdicts {
         out.push_str(&format!(" {:>9}", abbreviate(v)));
     }
     out.push('\n');
     for (truth, row) in &s.confusion {
-        out.push_str(&format!("{truth:<26}"));
+        out.push_str(&format!("{truth:<width$}"));
         for v in &verdicts {
             let n = row.get(*v).copied().unwrap_or(0);
             let cell = if n == 0 {
@@ -825,6 +906,15 @@ pub fn summary_lines(s: &SuiteSummary) -> String {
         "top-1 accuracy: {} (target ≥ 95 %)\n",
         pct(s.top1)
     ));
+    if s.unexercised_cases > 0 {
+        out.push_str(&format!(
+            "  {} case(s) leave no trace on the held-out output (their effect changes it by less than {:.2} of the sensor's noise and rounding, RMS: no model could close {:.0} % of the gap) and expect `none`; against the effect switched on, top-1 is {}\n",
+            s.unexercised_cases,
+            unexercised_trace_share(),
+            NOISE_FLOOR_REDUCTION * 100.0,
+            pct(s.top1_against_truth)
+        ));
+    }
     out.push_str(&format!("top-3 accuracy: {}\n", pct(s.top3)));
     out.push_str(&format!(
         "false attribution on clean cases: {} (target ≤ 5 %)\n",
@@ -879,6 +969,7 @@ pub fn case_lines(s: &SuiteSummary) -> String {
     for r in &s.results {
         let truth = match &r.case.second {
             Some(b) => format!("{}+{b}", r.case.truth),
+            None if r.unexercised() => format!("{} (no held-out trace)", r.case.truth),
             None => r.case.truth.clone(),
         };
         let mark = if r.hit() { "ok  " } else { "MISS" };
@@ -894,4 +985,41 @@ pub fn case_lines(s: &SuiteSummary) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A trace that would raise the held-out error by exactly 1/(1 − 10 %) over the floor.
+    #[test]
+    fn the_unexercised_share_is_where_a_perfect_model_closes_the_noise_floor_reduction() {
+        let t = unexercised_trace_share();
+        let reduction = 1.0 - 1.0 / (1.0 + t * t).sqrt();
+        assert!(
+            (reduction - NOISE_FLOOR_REDUCTION).abs() < 1e-12,
+            "{reduction}"
+        );
+    }
+
+    /// A case whose effect leaves no trace on the held-out output expects `none`; one that
+    /// leaves a trace above the sensor's floor, or a clean case, expects its truth.
+    #[test]
+    fn a_case_without_a_held_out_trace_expects_none() {
+        let all = machines();
+        let ship = all
+            .iter()
+            .find(|m| m.name == "ship")
+            .expect("the suite has the ship");
+        let case = cases(SuiteSize::Full)
+            .into_iter()
+            .find(|c| c.plant == "ship" && c.truth == "saturation")
+            .expect("the ship has saturation cases");
+        let sensor = ship.spec.build().expect("ship builds").sensor(ship.output);
+        let floor = sensor.noise_rms.hypot(sensor.lsb / 12f64.sqrt());
+        assert_eq!(expected(ship, &case, Some(0.0)), "none");
+        assert_eq!(expected(ship, &case, Some(0.4 * floor)), "none");
+        assert_eq!(expected(ship, &case, Some(0.6 * floor)), "saturation");
+        assert_eq!(expected(ship, &case, None), "saturation");
+    }
 }
