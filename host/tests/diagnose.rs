@@ -78,6 +78,16 @@ fn input_saturation_is_named_with_its_level() {
     assert!(d.verdict.reduction > 0.7, "{:#?}", d.verdict);
     let top = &d.candidates[0];
     assert!((top.params["upper"] - 0.6).abs() < 0.05, "{:?}", top.params);
+    // Each limit comes with its spread, and the truth lies within a few of them.
+    for (limit, truth) in [("lower", -0.6), ("upper", 0.6)] {
+        let std = top.params[&format!("{limit}_std")];
+        assert!(std.is_finite() && std > 0.0, "{:?}", top.params);
+        assert!(
+            (top.params[limit] - truth).abs() < 5.0 * std,
+            "{:?}",
+            top.params
+        );
+    }
     // The gap sits where the input is large.
     let near_limits = &d.location.regions[0];
     assert!(near_limits.share > near_limits.fraction, "{near_limits:?}");
@@ -252,4 +262,22 @@ fn a_stage_coarser_than_the_sensor_is_quantization() {
         "{:?}",
         q.params
     );
+}
+
+/// A sensor offset growing at a constant rate is `drift`, reported as the output's rate (the
+/// trend's coefficient through the recursion's static gain), within a few of its deviations.
+#[test]
+fn drift_is_named_with_the_output_rate() {
+    let tf = plant();
+    let rate_per_s = 0.05;
+    let mut real = record(&tf, &excitation(N, 11), |x| x, 0.002, 12);
+    for (k, y) in real.y.iter_mut().enumerate() {
+        *y += rate_per_s * k as f64 * DT_S;
+    }
+    let (d, _) = diagnose(real, None, &NominalSpec::TransferFunction(tf)).unwrap();
+    assert_eq!(d.verdict.effect, "drift", "{:#?}", d.candidates);
+    let drift = &d.candidates[0].params;
+    let (got, std) = (drift["trend_per_s"], drift["trend_per_s_std"]);
+    assert!((got - rate_per_s).abs() < 0.02 * rate_per_s, "{drift:?}");
+    assert!((got - rate_per_s).abs() < 5.0 * std, "{drift:?}");
 }

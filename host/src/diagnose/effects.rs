@@ -733,9 +733,13 @@ impl Augmentation for Effect {
                 }
             }
             (Effect::Drift, ..) => {
+                // The trend enters the output recursion: the output drifts at its coefficient
+                // times the recursion's static gain 1/(1 − Σ aᵢ).
                 let i = fitted.model.theta.len() - 2;
-                put("trend_per_s", fitted.model.theta[i] / sc.span_s);
-                put("trend_per_s_std", fitted.std[i] / sc.span_s);
+                let static_gain = 1.0 / (1.0 - fitted.model.theta[..s.na].iter().sum::<f64>());
+                let per_s = static_gain / sc.span_s;
+                put("trend_per_s", fitted.model.theta[i] * per_s);
+                put("trend_per_s_std", fitted.std[i] * per_s.abs());
             }
             _ => {}
         }
@@ -758,6 +762,192 @@ pub struct EffectFit {
     pub params: BTreeMap<String, f64>,
     /// Whether the nominal's own coefficients were kept (see [`Context::kept`]).
     pub nominal_kept: bool,
+    /// Where its searched parameters sit.
+    pub search: Search,
+}
+
+/// A fit's searched parameters: the effect, its variant and its unit parameters (the seed grid
+/// and simplex search's result), what [`Search::spreads`] perturbs.
+#[derive(Debug, Clone)]
+pub struct Search {
+    /// Which effect.
+    pub effect: Effect,
+    /// Index of its variant in [`Augmentation::variants`].
+    pub variant: usize,
+    /// The unit parameters found.
+    pub unit: Vec<f64>,
+}
+
+/// Step of the forward differences of [`Search::spreads`], in the unit box.
+const SPREAD_STEP: f64 = 1e-2;
+
+/// A fit's free run linearised in its unit parameters.
+struct Linearisation {
+    /// Its free run on the training part.
+    run: Vec<f64>,
+    /// ∂run/∂unit by forward differences (samples × parameters).
+    jacobian: nalgebra::DMatrix<f64>,
+    /// The physical parameters of each perturbed fit.
+    moved_physical: Vec<BTreeMap<String, f64>>,
+    /// The step of each difference.
+    steps: Vec<f64>,
+}
+
+/// Gauss–Newton steps of [`Search::polish`], and the halvings of each before it counts as failed.
+const POLISH_STEPS: usize = 3;
+const POLISH_HALVINGS: usize = 2;
+
+impl Search {
+    /// The unit parameters inside the box: one at its edge is where the search put a limit the
+    /// record does not reach (an open saturation limit), held there.
+    fn free(&self) -> Vec<usize> {
+        (0..self.unit.len())
+            .filter(|&j| self.unit[j] > 0.0 && self.unit[j] < 1.0)
+            .collect()
+    }
+
+    /// The free run of `fitted` (this point's fit in `ctx` on `train`) and its forward
+    /// differences in each [`Search::free`] unit parameter, the nominal's coefficients refitted
+    /// at each perturbed point (a profile). `None` when nothing is free or a run fails.
+    fn linearise(&self, ctx: &Context, train: &Record, fitted: &Fitted) -> Option<Linearisation> {
+        let free = self.free();
+        if free.is_empty() {
+            return None;
+        }
+        let run = fitted.model.simulate(train)?;
+        let mut jacobian = nalgebra::DMatrix::<f64>::zeros(train.len(), free.len());
+        let mut moved_physical = Vec::with_capacity(free.len());
+        let mut steps = Vec::with_capacity(free.len());
+        for (column, &j) in free.iter().enumerate() {
+            let mut moved = self.unit.clone();
+            let h = if moved[j] + SPREAD_STEP <= 1.0 {
+                SPREAD_STEP
+            } else {
+                -SPREAD_STEP
+            };
+            moved[j] += h;
+            let refit = ctx.fit(
+                &self.effect.build(ctx, &moved, self.variant),
+                train,
+                FINAL_PASSES,
+            )?;
+            let shifted = refit.model.simulate(train)?;
+            for (k, (s1, s0)) in shifted.iter().zip(&run).enumerate() {
+                jacobian[(k, column)] = (s1 - s0) / h;
+            }
+            moved_physical.push(self.effect.describe(ctx, &refit));
+            steps.push(h);
+        }
+        Some(Linearisation {
+            run,
+            jacobian,
+            moved_physical,
+            steps,
+        })
+    }
+
+    /// Polish the searched point by damped Gauss–Newton steps on the training free-run error of
+    /// the final fit (the search scores fits of one refinement pass; the final fit's optimum
+    /// lies a little aside): `fitted` and the point move while the error falls.
+    pub fn polish(&mut self, ctx: &Context, train: &Record, fitted: &mut Fitted) {
+        for _ in 0..POLISH_STEPS {
+            let Some(lin) = self.linearise(ctx, train, fitted) else {
+                return;
+            };
+            let residual = nalgebra::DVector::from_iterator(
+                train.len(),
+                train.y.iter().zip(&lin.run).map(|(y, s)| y - s),
+            );
+            let jt = lin.jacobian.transpose();
+            let Some(inverse) = (&jt * &lin.jacobian).try_inverse() else {
+                return;
+            };
+            let delta = inverse * (jt * residual);
+            let free = self.free();
+            let mut step = 1.0;
+            let mut accepted = false;
+            for _ in 0..=POLISH_HALVINGS {
+                let mut moved = self.unit.clone();
+                for (&j, d) in free.iter().zip(delta.iter()) {
+                    // Kept inside the box: an edge is an open limit, not a nearby value.
+                    moved[j] = (moved[j] + step * d).clamp(SPREAD_STEP, 1.0 - SPREAD_STEP);
+                }
+                let refit = ctx.fit(
+                    &self.effect.build(ctx, &moved, self.variant),
+                    train,
+                    FINAL_PASSES,
+                );
+                if let Some(refit) = refit.filter(|r| r.train_rms < fitted.train_rms) {
+                    *fitted = refit;
+                    self.unit = moved;
+                    accepted = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !accepted {
+                return;
+            }
+        }
+    }
+
+    /// The physical parameters of `fitted` (this point's fit in `ctx` on `train`) with every
+    /// one's spread (see [`Search::spreads`]).
+    pub fn parameters(
+        &self,
+        ctx: &Context,
+        train: &Record,
+        fitted: &Fitted,
+    ) -> BTreeMap<String, f64> {
+        let mut params = self.effect.describe(ctx, fitted);
+        params.extend(self.spreads(ctx, train, fitted));
+        params
+    }
+
+    /// One standard deviation of each searched physical parameter of `fitted` (this point's
+    /// fit in `ctx` on `train`) that has none yet, as `…_std`: the Gauss–Newton covariance
+    /// σ²·(JᵀJ)⁻¹ of the training free-run residual in the unit parameters (see
+    /// [`Search::linearise`]), carried to the physical parameters by their forward differences.
+    /// Empty when nothing is searched or a perturbed fit fails; infinite for a parameter the
+    /// record cannot see.
+    fn spreads(&self, ctx: &Context, train: &Record, fitted: &Fitted) -> BTreeMap<String, f64> {
+        let Some(lin) = self.linearise(ctx, train, fitted) else {
+            return BTreeMap::new();
+        };
+        let (n, d) = (train.len(), lin.steps.len());
+        let sse: f64 = lin
+            .run
+            .iter()
+            .zip(&train.y)
+            .map(|(s, y)| (s - y).powi(2))
+            .sum();
+        let sigma2 = sse / n.saturating_sub(d).max(1) as f64;
+        let covariance = (lin.jacobian.transpose() * &lin.jacobian)
+            .try_inverse()
+            .unwrap_or_else(|| nalgebra::DMatrix::from_element(d, d, f64::INFINITY));
+        let physical = self.effect.describe(ctx, fitted);
+        let mut out = BTreeMap::new();
+        for (name, value) in &physical {
+            let std_name = format!("{name}_std");
+            if name.ends_with("_std") || physical.contains_key(&std_name) {
+                continue;
+            }
+            let gradient: Vec<f64> = (0..d)
+                .map(|j| {
+                    lin.moved_physical[j]
+                        .get(name)
+                        .map_or(0.0, |v| (v - value) / lin.steps[j])
+                })
+                .collect();
+            let variance: f64 = (0..d)
+                .flat_map(|i| (0..d).map(move |j| (i, j)))
+                .filter(|&(i, j)| gradient[i] != 0.0 && gradient[j] != 0.0)
+                .map(|(i, j)| gradient[i] * sigma2 * covariance[(i, j)] * gradient[j])
+                .sum();
+            out.insert(std_name, variance.abs().sqrt());
+        }
+        out
+    }
 }
 
 /// Nelder–Mead on the unit box (a few lines; no optimiser crate needed for ≤ 2 parameters).
@@ -897,6 +1087,11 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
         params,
         fitted,
         nominal_kept: ctx.keeps_nominal(),
+        search: Search {
+            effect,
+            variant,
+            unit: if dims > 0 { p } else { Vec::new() },
+        },
     })
 }
 

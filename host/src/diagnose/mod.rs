@@ -307,7 +307,7 @@ pub fn diagnose(
     let flex_rms = held_rms(flexible.as_ref().map(|f| &f.model));
 
     let location_before = localise::Localiser::new(hold, &nominal_hold, &ctx);
-    let mut scored: Vec<(Candidate, Model)> = Vec::new();
+    let mut scored: Vec<(Candidate, Scored)> = Vec::new();
     for f in fits {
         let after = hold_rms(&f.fitted.model);
         let cand = Candidate {
@@ -322,14 +322,18 @@ pub fn diagnose(
             confidence: 0.0,
             evidence: location_before.evidence(f.effect),
         };
+        let fit = Scored {
+            search: Some((f.search, f.nominal_kept)),
+            fitted: f.fitted,
+        };
         // One candidate per effect.
         match scored.iter_mut().find(|(c, _)| c.effect == cand.effect) {
             Some(slot) => {
                 if preferred(&cand, &slot.0) {
-                    *slot = (cand, f.fitted.model);
+                    *slot = (cand, fit);
                 }
             }
-            None => scored.push((cand, f.fitted.model)),
+            None => scored.push((cand, fit)),
         }
     }
     if user_nominal {
@@ -347,7 +351,10 @@ pub fn diagnose(
                     confidence: 0.0,
                     evidence: Vec::new(),
                 },
-                r.model.clone(),
+                Scored {
+                    fitted: r.clone(),
+                    search: None,
+                },
             ));
         }
     }
@@ -361,13 +368,29 @@ pub fn diagnose(
         (user_nominal, white),
         reading_step,
     );
+    // The finalists' searched parameters polished on their final fits, with their spreads;
+    // then judged again.
+    rank(&mut scored);
+    let kept = ctx.clone().keeping(&nominal_model);
+    for (c, fit) in scored.iter_mut().take(FINALISTS) {
+        let Some((search, nominal_kept)) = &mut fit.search else {
+            continue;
+        };
+        let context = if *nominal_kept { &kept } else { &ctx };
+        search.polish(context, train, &mut fit.fitted);
+        c.holdout_rms_after = hold_rms(&fit.fitted.model);
+        c.reduction = reduction(before, c.holdout_rms_after);
+        c.delta_bic = bic(fit.fitted.train_rms, train.len(), c.n_params) - nominal_bic;
+        c.params = search.parameters(context, train, &fit.fitted);
+    }
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
     let chosen = verdicts_fit
         .or(scored.first())
-        .map(|(_, m)| m.clone())
+        .map(|(_, m)| m.fitted.model.clone())
         .unwrap_or_else(|| nominal_model.clone());
-    let pair = verdicts_fit.and_then(|(first, model)| {
+    let pair = verdicts_fit.and_then(|(first, fit)| {
+        let model = &fit.fitted.model;
         let runners_up: Vec<effects::Effect> = scored
             .iter()
             .filter(|(c, _)| c.effect != first.effect && c.reduction > 0.0)
@@ -400,6 +423,16 @@ impl Gap {
             samples: hold.len(),
         }
     }
+}
+
+/// Candidates (the first ranked) whose searched parameters are polished and get their spreads.
+const FINALISTS: usize = 3;
+
+/// A candidate's fit, and where its searched parameters sit with whether the nominal was kept
+/// (none for the recalibration).
+struct Scored {
+    fitted: Fitted,
+    search: Option<(effects::Search, bool)>,
 }
 
 /// How a model's free run on the held-out part is made: a time split's held-out runs start at

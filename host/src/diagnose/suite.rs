@@ -394,6 +394,8 @@ pub struct CaseResult {
     pub pair: Option<[String; 2]>,
     /// Relative error of the recovered main parameter (when the effect has one to compare).
     pub parameter_error: Option<f64>,
+    /// Its error in its reported standard deviations (when it has one).
+    pub parameter_z: Option<f64>,
     /// The verdict's reason, in one sentence.
     pub reason: String,
     /// Why the case could not be diagnosed (the diagnosis refused it).
@@ -434,7 +436,7 @@ impl CaseResult {
 
 /// The main parameter's relative recovery error, for effects whose simulator parameter the
 /// diagnosis reports in the same terms.
-fn parameter_error(case: &Case, d: &Diagnosis) -> Option<f64> {
+fn parameter_error(case: &Case, d: &Diagnosis) -> Option<(f64, Option<f64>)> {
     let arg = case.effects.first()?;
     let given: BTreeMap<&str, f64> = arg
         .split_once(':')?
@@ -446,18 +448,23 @@ fn parameter_error(case: &Case, d: &Diagnosis) -> Option<f64> {
         })
         .collect();
     let cand = d.candidates.iter().find(|c| c.effect == case.truth)?;
-    let got = |k: &str| cand.params.get(k).copied();
-    let (truth, estimate) = match case.truth.as_str() {
-        "delay" => (given.get("delay_s").copied()?, got("delay_s")?),
-        "actuator_lag" => (given.get("tau_s").copied()?, got("tau_s")?),
-        "saturation" => (given.get("max").copied()?, got("upper")?),
-        "dead_zone" => (0.5 * given.get("width").copied()?, got("half_width")?),
-        "backlash" => (0.5 * given.get("width").copied()?, got("half_width")?),
-        "drift" => (given.get("rate_per_s").copied()?, got("trend_per_s")?),
-        "quantization" => (given.get("lsb").copied()?, got("coarse_step")?),
+    let (truth, key) = match case.truth.as_str() {
+        "delay" => (given.get("delay_s").copied()?, "delay_s"),
+        "actuator_lag" => (given.get("tau_s").copied()?, "tau_s"),
+        "saturation" => (given.get("max").copied()?, "upper"),
+        "dead_zone" => (0.5 * given.get("width").copied()?, "half_width"),
+        "backlash" => (0.5 * given.get("width").copied()?, "half_width"),
+        "drift" => (given.get("rate_per_s").copied()?, "trend_per_s"),
+        "quantization" => (given.get("lsb").copied()?, "coarse_step"),
         _ => return None,
     };
-    Some(((estimate - truth) / truth).abs())
+    let estimate = cand.params.get(key).copied()?;
+    let z = cand
+        .params
+        .get(&format!("{key}_std"))
+        .filter(|std| **std > 0.0)
+        .map(|std| (estimate - truth).abs() / std);
+    Some((((estimate - truth) / truth).abs(), z))
 }
 
 /// One calibration bin: cases whose confidence falls in `[from, to)`.
@@ -498,6 +505,11 @@ pub struct SuiteSummary {
     pub false_attribution_clean: f64,
     /// Median held-out gap reduction over the correctly attributed effect cases.
     pub median_reduction_attributed: f64,
+    /// Share of the cases whose recovered main parameter has a standard deviation in which the
+    /// truth lies within three of them (`None`: no such case).
+    pub parameter_within_3_std: Option<f64>,
+    /// Cases whose recovered main parameter has a standard deviation.
+    pub parameter_with_std_cases: usize,
     /// Median relative error of the recovered main parameter (delay, lag, saturation level,
     /// dead-zone and backlash width, drift rate), where the truth was named.
     pub median_parameter_error: Option<f64>,
@@ -643,6 +655,7 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
             got == want
         })
     };
+    let with_std: Vec<f64> = singles.iter().filter_map(|r| r.parameter_z).collect();
     SuiteSummary {
         schema: SCHEMA.into(),
         cases: singles.len(),
@@ -660,6 +673,9 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
         )
         .unwrap_or(0.0),
         median_parameter_error: median(singles.iter().filter_map(|r| r.parameter_error).collect()),
+        parameter_within_3_std: (!with_std.is_empty())
+            .then(|| with_std.iter().filter(|z| **z <= 3.0).count() as f64 / with_std.len() as f64),
+        parameter_with_std_cases: with_std.len(),
         calibration_error,
         calibration_error_raw,
         calibration,
@@ -746,25 +762,29 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
         Ok((diagnose(rec, None, nominal)?.0, trace))
     });
     match outcome {
-        Ok((d, trace)) => CaseResult {
-            verdict: d.verdict.effect.clone(),
-            confidence: d.verdict.confidence,
-            raw_confidence: d.verdict.raw_confidence,
-            reduction: d.verdict.reduction,
-            top3: d
-                .candidates
-                .iter()
-                .take(3)
-                .map(|c| c.effect.clone())
-                .collect(),
-            pair: d.pair.as_ref().map(|p| p.effects.clone()),
-            parameter_error: parameter_error(case, &d),
-            reason: d.verdict.reason.clone(),
-            error: None,
-            held_out_trace: trace,
-            expected: expected(m, case, trace),
-            case: case.clone(),
-        },
+        Ok((d, trace)) => {
+            let recovered = parameter_error(case, &d);
+            CaseResult {
+                verdict: d.verdict.effect.clone(),
+                confidence: d.verdict.confidence,
+                raw_confidence: d.verdict.raw_confidence,
+                reduction: d.verdict.reduction,
+                top3: d
+                    .candidates
+                    .iter()
+                    .take(3)
+                    .map(|c| c.effect.clone())
+                    .collect(),
+                pair: d.pair.as_ref().map(|p| p.effects.clone()),
+                parameter_error: recovered.map(|r| r.0),
+                parameter_z: recovered.and_then(|r| r.1),
+                reason: d.verdict.reason.clone(),
+                error: None,
+                held_out_trace: trace,
+                expected: expected(m, case, trace),
+                case: case.clone(),
+            }
+        }
         Err(e) => CaseResult {
             verdict: "refused".into(),
             confidence: 0.0,
@@ -773,6 +793,7 @@ fn run_case(m: &Machine, case: &Case, nominal: &NominalSpec) -> CaseResult {
             top3: Vec::new(),
             pair: None,
             parameter_error: None,
+            parameter_z: None,
             reason: String::new(),
             error: Some(e.to_string()),
             held_out_trace: None,
@@ -927,6 +948,13 @@ pub fn summary_lines(s: &SuiteSummary) -> String {
     match s.median_parameter_error {
         Some(e) => out.push_str(&format!("median parameter recovery error: {}\n", pct(e))),
         None => out.push_str("median parameter recovery error: no comparable case\n"),
+    }
+    if let Some(share) = s.parameter_within_3_std {
+        out.push_str(&format!(
+            "  the truth within 3 reported standard deviations: {} of the {} cases with one\n",
+            pct(share),
+            s.parameter_with_std_cases
+        ));
     }
     out.push_str(&format!(
         "confidence calibration error (ECE), calibrated and cross-validated across excitations: {:.3} (raw confidence: {:.3})\n",
