@@ -21,3 +21,36 @@ pub mod plot;
 pub mod reproduce;
 pub mod table;
 pub mod tuning;
+
+/// `print!` that ends the program quietly (exit 0) when the reader of standard output has gone,
+/// as in `plantlab … | head`, where `print!` would panic.
+#[macro_export]
+macro_rules! stdout {
+    ($($arg:tt)*) => {
+        $crate::write_stdout(format_args!($($arg)*))
+    };
+}
+
+/// `println!` that ends the program quietly when the reader has gone (see [`stdout!`]).
+#[macro_export]
+macro_rules! stdoutln {
+    () => {
+        $crate::write_stdout(format_args!("\n"))
+    };
+    ($($arg:tt)*) => {
+        $crate::write_stdout(format_args!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// Write `text` to standard output; exit 0 when the pipe is closed, panic on any other error
+/// (what `print!` does on every error).
+pub fn write_stdout(text: std::fmt::Arguments) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_fmt(text).and_then(|()| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        panic!("failed printing to stdout: {e}");
+    }
+}

@@ -248,8 +248,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 no_creep,
             };
             let results = demo::run_demo(&opts, |line| eprintln!("{line}"))?;
-            print!("{}", demo::summary_table(&results));
-            println!("wrote CSV runs and SVG plots to {}", out.display());
+            plantlab_host::stdout!("{}", demo::summary_table(&results));
+            plantlab_host::stdoutln!("wrote CSV runs and SVG plots to {}", out.display());
             Ok(())
         }
         Command::Hil {
@@ -280,23 +280,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 out: out.clone(),
             };
             let r = hil::run_hil(&opts, |line| eprintln!("{line}"))?;
-            println!("plant: {} (effects: {})", r.plant, r.effects);
-            println!("{}", r.stats.summary());
+            plantlab_host::stdoutln!("plant: {} (effects: {})", r.plant, r.effects);
+            plantlab_host::stdoutln!("{}", r.stats.summary());
             if let Some(f) = &r.faults {
                 let fw = r.stats.firmware.map(|s| s.counters).unwrap_or_default();
-                println!(
+                plantlab_host::stdoutln!(
                     "faults to firmware: {:?}; detected there: {} bad frames",
                     f.to_firmware,
                     fw.bad_frames()
                 );
-                println!(
+                plantlab_host::stdoutln!(
                     "faults from firmware: {:?}; detected here: {} bad frames",
                     f.from_firmware,
                     r.stats.host_rx.bad_frames()
                 );
-                println!("fault recovery: {} frame(s)", r.recovery_frames);
+                plantlab_host::stdoutln!("fault recovery: {} frame(s)", r.recovery_frames);
             }
-            println!("wrote {}", out.display());
+            plantlab_host::stdoutln!("wrote {}", out.display());
             Ok(())
         }
         Command::Identify { method } => identify::cli::run(method),
@@ -317,7 +317,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let figures = bench::run_bench(&opts, |line| eprintln!("{line}"))?;
             for f in &figures {
-                println!("{}", f.line());
+                plantlab_host::stdoutln!("{}", f.line());
             }
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(&figures)?;
@@ -356,10 +356,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .with_context(|| format!("cannot write {}", path.display()))?;
             }
             if cases {
-                print!("{}", suite::case_lines(&summary));
+                plantlab_host::stdout!("{}", suite::case_lines(&summary));
             }
-            print!("{}", suite::confusion_table(&summary));
-            print!("{}", suite::summary_lines(&summary));
+            plantlab_host::stdout!("{}", suite::confusion_table(&summary));
+            plantlab_host::stdout!("{}", suite::summary_lines(&summary));
             Ok(())
         }
         Command::Reproduce {
@@ -381,14 +381,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 seed,
             };
             let summary = reproduce::reproduce(study, opts, |line| eprintln!("{line}"))?;
-            println!(
+            plantlab_host::stdoutln!(
                 "wrote {} ({} files) in {:.1} s",
                 summary.report.display(),
                 summary.files.len(),
                 summary.wall_s
             );
             if let Some(v) = &summary.verdict {
-                println!("sim-to-real verdict: {v}");
+                plantlab_host::stdoutln!("sim-to-real verdict: {v}");
             }
             Ok(())
         }
@@ -410,7 +410,7 @@ fn run_suite_case(
         csv.push_str(&format!("{},{u},{y}\n", rec.t0_s + k as f64 * rec.dt_s));
     }
     plantlab_hil::record::write_atomically(&dir.join("case.csv"), csv.as_bytes())?;
-    println!(
+    plantlab_host::stdoutln!(
         "case {index}: {} with {:?} ({:?}, seed {}) -> verdict {} ({:.1} %): {}",
         case.plant,
         case.effects,
@@ -420,7 +420,7 @@ fn run_suite_case(
         100.0 * d.verdict.reduction,
         d.verdict.reason
     );
-    println!("wrote {}", dir.display());
+    plantlab_host::stdoutln!("wrote {}", dir.display());
     Ok(())
 }
 
@@ -447,12 +447,13 @@ fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     let v = &d.verdict;
-    println!(
+    plantlab_host::stdoutln!(
         "gap: held-out RMS {:.6e} (NRMSE {:.4})",
-        d.gap.rms, d.gap.nrmse
+        d.gap.rms,
+        d.gap.nrmse
     );
     for c in d.candidates.iter().take(5) {
-        println!(
+        plantlab_host::stdoutln!(
             "candidate {:<26} reduction {:>6.1} %  dBIC {:>10.1}  confidence {:.2}",
             c.effect,
             c.reduction * 100.0,
@@ -460,7 +461,7 @@ fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
             c.confidence
         );
     }
-    println!(
+    plantlab_host::stdoutln!(
         "verdict: {} (confidence {:.2}, reduction {:.1} %): {}",
         v.effect,
         v.confidence,

@@ -182,3 +182,29 @@ fn diagnoses_one_channel_of_a_two_channel_record() {
     assert!(out.contains("verdict: none"), "{out}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// A reader that goes before the output is written (`plantlab … | head -0`): the program ends
+/// quietly with success instead of panicking in its print.
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    let dir = scratch("pipe");
+    let real = dir.join("real.csv");
+    std::fs::write(&real, csv()).unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_plantlab"))
+        .args([
+            "diagnose",
+            "--real",
+            real.to_str().unwrap(),
+            "--nominal",
+            "linear",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.code(), Some(0), "{err}");
+}

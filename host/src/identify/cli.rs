@@ -110,9 +110,12 @@ struct LugreRunJson<'a> {
 /// Print the EMPS report as a table.
 fn print_emps(rep: &emps::Report) {
     let (p, r, d) = (&rep.params, &rep.reference, &rep.deviation_pct);
-    println!(
+    crate::stdoutln!(
         "{:<8}{:>14}{:>14}{:>10}",
-        "param", "identified", "reference", "dev %"
+        "param",
+        "identified",
+        "reference",
+        "dev %"
     );
     for (name, a, b, c) in [
         ("M", p.m, r.m, d.m),
@@ -120,14 +123,16 @@ fn print_emps(rep: &emps::Report) {
         ("Fc", p.fc, r.fc, d.fc),
         ("offset", p.offset, r.offset, d.offset),
     ] {
-        println!("{name:<8}{a:>14.4}{b:>14.4}{c:>10.3}");
+        crate::stdoutln!("{name:<8}{a:>14.4}{b:>14.4}{c:>10.3}");
     }
-    println!(
+    crate::stdoutln!(
         "train {}: position {:.5} %, force {:.3} %",
-        rep.train_file, rep.train.position_pct, rep.train.force_pct
+        rep.train_file,
+        rep.train.position_pct,
+        rep.train.force_pct
     );
     for t in &rep.tests {
-        println!(
+        crate::stdoutln!(
             "test {}: position {:.5} % (reference params {:.5} %), force {:.3} % ({:.3} %)",
             t.file,
             t.position_relerr_pct,
@@ -138,14 +143,20 @@ fn print_emps(rep: &emps::Report) {
     }
     if let Some(oe) = &rep.output_error {
         let c = &oe.coulomb_viscous;
-        println!(
+        crate::stdoutln!(
             "CFA output error, Coulomb + viscous: M {:.4}, Fv {:.4}, Fc {:.4}, offset {:.4}",
-            c.m, c.fv, c.fc, c.offset
+            c.m,
+            c.fv,
+            c.fc,
+            c.offset
         );
         let l = &oe.lugre;
-        println!(
+        crate::stdoutln!(
             "CFA output error, LuGre on top: Fs {:.4}, vs {:.5}, sigma0 {:.4e}, sigma1 {:.4}",
-            l.fs, l.ws, l.sigma0, l.sigma1
+            l.fs,
+            l.ws,
+            l.sigma0,
+            l.sigma1
         );
         for ((t, cv), lg) in rep
             .tests
@@ -153,7 +164,7 @@ fn print_emps(rep: &emps::Report) {
             .zip(&oe.coulomb_viscous_tests)
             .zip(&oe.lugre_tests)
         {
-            println!(
+            crate::stdoutln!(
                 "test {}: Coulomb + viscous position {:.5} %, force {:.3} %; LuGre position {:.5} %, force {:.3} %",
                 t.file, cv.position_pct, cv.force_pct, lg.position_pct, lg.force_pct
             );
@@ -186,19 +197,19 @@ fn stem(path: &Path) -> String {
 pub fn run(method: Method) -> anyhow::Result<()> {
     match method {
         Method::Frf(args) => {
-            print!("{}", commands::run_frf(&args)?);
+            crate::stdout!("{}", commands::run_frf(&args)?);
             Ok(())
         }
         Method::Arx(args) => {
-            print!("{}", commands::run_arx(&args)?);
+            crate::stdout!("{}", commands::run_arx(&args)?);
             Ok(())
         }
         Method::Hysteresis(args) => {
-            print!("{}", commands::run_hysteresis(&args)?);
+            crate::stdout!("{}", commands::run_hysteresis(&args)?);
             Ok(())
         }
         Method::Ship(args) => {
-            print!("{}", commands::run_ship(&args)?);
+            crate::stdout!("{}", commands::run_ship(&args)?);
             Ok(())
         }
         Method::BoucWen {
@@ -231,7 +242,7 @@ pub fn run(method: Method) -> anyhow::Result<()> {
             let (rep, sims) = bouc_wen::report(&train, &fit, &tests);
             write_json(&json, &rep)?;
             let p = &rep.params;
-            println!("{:<8}{:>14}{:>14}", "param", "identified", "true");
+            crate::stdoutln!("{:<8}{:>14}{:>14}", "param", "identified", "true");
             let t = &rep.true_params;
             for (name, a, b) in [
                 ("mL", p.m_l, t.m_l),
@@ -242,18 +253,18 @@ pub fn run(method: Method) -> anyhow::Result<()> {
                 ("gamma", p.gamma, t.gamma),
                 ("delta", p.delta, t.delta),
             ] {
-                println!("{name:<8}{a:>14.6}{b:>14.6}");
+                crate::stdoutln!("{name:<8}{a:>14.6}{b:>14.6}");
             }
-            println!("(* held fixed)  training MSE {:.4e} m²", rep.train_mse);
+            crate::stdoutln!("(* held fixed)  training MSE {:.4e} m²", rep.train_mse);
             for r in &rep.tests {
-                println!("test {}: simulation RMSE {:.4e} m", r.file, r.rmse);
+                crate::stdoutln!("test {}: simulation RMSE {:.4e} m", r.file, r.rmse);
             }
             if let Some(dir) = report {
                 std::fs::create_dir_all(&dir)?;
                 for (t, y) in tests.iter().zip(&sims) {
                     let path = dir.join(format!("bouc_wen_{}.svg", stem(&t.path)));
                     bouc_wen::plot_test(&path, t, y, 1500)?;
-                    println!("wrote {}", path.display());
+                    crate::stdoutln!("wrote {}", path.display());
                 }
             }
             Ok(())
@@ -265,7 +276,7 @@ pub fn run(method: Method) -> anyhow::Result<()> {
             report,
         } => {
             let runs = lugre::identify_seed2(evaluations, seed)?;
-            print!("{}", lugre::comparison_table(&runs, evaluations));
+            crate::stdout!("{}", lugre::comparison_table(&runs, evaluations));
             if let Some(path) = json {
                 let rows: Vec<LugreRunJson> = runs
                     .iter()
@@ -284,7 +295,7 @@ pub fn run(method: Method) -> anyhow::Result<()> {
                 std::fs::create_dir_all(&dir)?;
                 let path = dir.join("lugre_comparison.svg");
                 lugre::plot_comparison(&path, &runs)?;
-                println!("wrote {}", path.display());
+                crate::stdoutln!("wrote {}", path.display());
             }
             Ok(())
         }
