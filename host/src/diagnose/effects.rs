@@ -3,8 +3,8 @@
 
 use super::data::Record;
 use super::model::{
-    fit_from, refine_from, Exogenous, Feedback, Fitted, InputMap, Model, OutputMap, Scales,
-    Structure, REFINE_PASSES,
+    fit_from, gauss_newton_covariance, refine_from, Exogenous, Feedback, Fitted, InputMap, Model,
+    OutputMap, Scales, Structure, REFINE_PASSES,
 };
 use std::collections::BTreeMap;
 
@@ -767,7 +767,7 @@ pub struct EffectFit {
 }
 
 /// A fit's searched parameters: the effect, its variant and its unit parameters (the seed grid
-/// and simplex search's result), what [`Search::spreads`] perturbs.
+/// and simplex search's result), what [`Search::polish`] moves and perturbs.
 #[derive(Debug, Clone)]
 pub struct Search {
     /// Which effect.
@@ -778,14 +778,16 @@ pub struct Search {
     pub unit: Vec<f64>,
 }
 
-/// Step of the forward differences of [`Search::spreads`], in the unit box.
+/// Step of the forward differences of [`Search::linearise`], in the unit box.
 const SPREAD_STEP: f64 = 1e-2;
 
-/// A fit's free run linearised in its unit parameters.
+/// A fit's free run linearised in its free unit parameters.
 struct Linearisation {
+    /// The unit parameters differenced (see [`Search::free`]).
+    free: Vec<usize>,
     /// Its free run on the training part.
     run: Vec<f64>,
-    /// ∂run/∂unit by forward differences (samples × parameters).
+    /// ∂run/∂unit by forward differences (samples × free parameters).
     jacobian: nalgebra::DMatrix<f64>,
     /// The physical parameters of each perturbed fit.
     moved_physical: Vec<BTreeMap<String, f64>>,
@@ -804,6 +806,15 @@ impl Search {
         (0..self.unit.len())
             .filter(|&j| self.unit[j] > 0.0 && self.unit[j] < 1.0)
             .collect()
+    }
+
+    /// The fit of the point `unit` in `ctx` on `train`.
+    fn fit_at(&self, ctx: &Context, train: &Record, unit: &[f64]) -> Option<Fitted> {
+        ctx.fit(
+            &self.effect.build(ctx, unit, self.variant),
+            train,
+            FINAL_PASSES,
+        )
     }
 
     /// The free run of `fitted` (this point's fit in `ctx` on `train`) and its forward
@@ -826,11 +837,7 @@ impl Search {
                 -SPREAD_STEP
             };
             moved[j] += h;
-            let refit = ctx.fit(
-                &self.effect.build(ctx, &moved, self.variant),
-                train,
-                FINAL_PASSES,
-            )?;
+            let refit = self.fit_at(ctx, train, &moved)?;
             let shifted = refit.model.simulate(train)?;
             for (k, (s1, s0)) in shifted.iter().zip(&run).enumerate() {
                 jacobian[(k, column)] = (s1 - s0) / h;
@@ -839,6 +846,7 @@ impl Search {
             steps.push(h);
         }
         Some(Linearisation {
+            free,
             run,
             jacobian,
             moved_physical,
@@ -848,85 +856,84 @@ impl Search {
 
     /// Polish the searched point by damped Gauss–Newton steps on the training free-run error of
     /// the final fit (the search scores fits of one refinement pass; the final fit's optimum
-    /// lies a little aside): `fitted` and the point move while the error falls.
-    pub fn polish(&mut self, ctx: &Context, train: &Record, fitted: &mut Fitted) {
+    /// lies a little aside): `fitted` (this point's fit in `ctx` on `train`) and the point move
+    /// while the error falls. Returns the physical parameters of the point reached, each with
+    /// its spread (see [`Search::with_spreads`]).
+    pub fn polish(
+        &mut self,
+        ctx: &Context,
+        train: &Record,
+        fitted: &mut Fitted,
+    ) -> BTreeMap<String, f64> {
+        let mut lin = self.linearise(ctx, train, fitted);
         for _ in 0..POLISH_STEPS {
-            let Some(lin) = self.linearise(ctx, train, fitted) else {
-                return;
+            let Some(at) = &lin else {
+                break;
             };
-            let residual = nalgebra::DVector::from_iterator(
-                train.len(),
-                train.y.iter().zip(&lin.run).map(|(y, s)| y - s),
-            );
-            let jt = lin.jacobian.transpose();
-            let Some(inverse) = (&jt * &lin.jacobian).try_inverse() else {
-                return;
-            };
-            let delta = inverse * (jt * residual);
-            let free = self.free();
-            let mut step = 1.0;
-            let mut accepted = false;
-            for _ in 0..=POLISH_HALVINGS {
-                let mut moved = self.unit.clone();
-                for (&j, d) in free.iter().zip(delta.iter()) {
-                    // Kept inside the box: an edge is an open limit, not a nearby value.
-                    moved[j] = (moved[j] + step * d).clamp(SPREAD_STEP, 1.0 - SPREAD_STEP);
-                }
-                let refit = ctx.fit(
-                    &self.effect.build(ctx, &moved, self.variant),
-                    train,
-                    FINAL_PASSES,
-                );
-                if let Some(refit) = refit.filter(|r| r.train_rms < fitted.train_rms) {
-                    *fitted = refit;
-                    self.unit = moved;
-                    accepted = true;
-                    break;
-                }
-                step *= 0.5;
+            if !self.gauss_newton_step(ctx, train, fitted, at) {
+                break;
             }
-            if !accepted {
-                return;
-            }
+            lin = self.linearise(ctx, train, fitted);
         }
+        self.with_spreads(ctx, train, fitted, lin.as_ref())
     }
 
-    /// The physical parameters of `fitted` (this point's fit in `ctx` on `train`) with every
-    /// one's spread (see [`Search::spreads`]).
-    pub fn parameters(
+    /// One damped Gauss–Newton step from the linearisation `at` of `fitted`: whether it lowered
+    /// the training error (then `fitted` and the point have moved).
+    fn gauss_newton_step(
+        &mut self,
+        ctx: &Context,
+        train: &Record,
+        fitted: &mut Fitted,
+        at: &Linearisation,
+    ) -> bool {
+        let residual = nalgebra::DVector::from_iterator(
+            train.len(),
+            train.y.iter().zip(&at.run).map(|(y, s)| y - s),
+        );
+        let jt = at.jacobian.transpose();
+        let Some(inverse) = (&jt * &at.jacobian).try_inverse() else {
+            return false;
+        };
+        let delta = inverse * (jt * residual);
+        let mut step = 1.0;
+        for _ in 0..=POLISH_HALVINGS {
+            let mut moved = self.unit.clone();
+            for (&j, d) in at.free.iter().zip(delta.iter()) {
+                // Kept inside the box: an edge is an open limit, not a nearby value.
+                moved[j] = (moved[j] + step * d).clamp(SPREAD_STEP, 1.0 - SPREAD_STEP);
+            }
+            let refit = self.fit_at(ctx, train, &moved);
+            if let Some(refit) = refit.filter(|r| r.train_rms < fitted.train_rms) {
+                *fitted = refit;
+                self.unit = moved;
+                return true;
+            }
+            step *= 0.5;
+        }
+        false
+    }
+
+    /// The physical parameters of `fitted` (this point's fit in `ctx`, linearised as `lin` on
+    /// `train`) with one standard deviation of each that has none yet, as `…_std`: the
+    /// Gauss–Newton covariance of the training free-run residual in the free unit parameters
+    /// (see [`Search::linearise`]), carried to the physical parameters by their forward
+    /// differences; infinite for a parameter the record cannot see. Without a linearisation
+    /// (nothing free, or a perturbed fit failed), the parameters alone.
+    fn with_spreads(
         &self,
         ctx: &Context,
         train: &Record,
         fitted: &Fitted,
+        lin: Option<&Linearisation>,
     ) -> BTreeMap<String, f64> {
-        let mut params = self.effect.describe(ctx, fitted);
-        params.extend(self.spreads(ctx, train, fitted));
-        params
-    }
-
-    /// One standard deviation of each searched physical parameter of `fitted` (this point's
-    /// fit in `ctx` on `train`) that has none yet, as `…_std`: the Gauss–Newton covariance
-    /// σ²·(JᵀJ)⁻¹ of the training free-run residual in the unit parameters (see
-    /// [`Search::linearise`]), carried to the physical parameters by their forward differences.
-    /// Empty when nothing is searched or a perturbed fit fails; infinite for a parameter the
-    /// record cannot see.
-    fn spreads(&self, ctx: &Context, train: &Record, fitted: &Fitted) -> BTreeMap<String, f64> {
-        let Some(lin) = self.linearise(ctx, train, fitted) else {
-            return BTreeMap::new();
-        };
-        let (n, d) = (train.len(), lin.steps.len());
-        let sse: f64 = lin
-            .run
-            .iter()
-            .zip(&train.y)
-            .map(|(s, y)| (s - y).powi(2))
-            .sum();
-        let sigma2 = sse / n.saturating_sub(d).max(1) as f64;
-        let covariance = (lin.jacobian.transpose() * &lin.jacobian)
-            .try_inverse()
-            .unwrap_or_else(|| nalgebra::DMatrix::from_element(d, d, f64::INFINITY));
         let physical = self.effect.describe(ctx, fitted);
-        let mut out = BTreeMap::new();
+        let Some(lin) = lin else {
+            return physical;
+        };
+        let d = lin.steps.len();
+        let covariance = gauss_newton_covariance(&lin.jacobian, &lin.run, &train.y);
+        let mut out = physical.clone();
         for (name, value) in &physical {
             let std_name = format!("{name}_std");
             if name.ends_with("_std") || physical.contains_key(&std_name) {
@@ -942,7 +949,7 @@ impl Search {
             let variance: f64 = (0..d)
                 .flat_map(|i| (0..d).map(move |j| (i, j)))
                 .filter(|&(i, j)| gradient[i] != 0.0 && gradient[j] != 0.0)
-                .map(|(i, j)| gradient[i] * sigma2 * covariance[(i, j)] * gradient[j])
+                .map(|(i, j)| gradient[i] * covariance[(i, j)] * gradient[j])
                 .sum();
             out.insert(std_name, variance.abs().sqrt());
         }
@@ -1090,7 +1097,7 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
         search: Search {
             effect,
             variant,
-            unit: if dims > 0 { p } else { Vec::new() },
+            unit: p,
         },
     })
 }

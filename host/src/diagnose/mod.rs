@@ -283,8 +283,8 @@ pub fn diagnose(
     // A user's nominal may need only the effect: each one fitted again with the nominal kept
     // (not within the reading's resolution: rounding the nominal's run to the reading would
     // pass for the fix of a gap that is only the reading's).
+    let kept = ctx.clone().keeping(&nominal_model);
     if user_nominal && !within_resolution {
-        let kept = ctx.clone().keeping(&nominal_model);
         fits.extend(fit_in_parallel(&ALL_EFFECTS, &kept, train));
     }
     let recalibrated = {
@@ -307,23 +307,29 @@ pub fn diagnose(
     let flex_rms = held_rms(flexible.as_ref().map(|f| &f.model));
 
     let location_before = localise::Localiser::new(hold, &nominal_hold, &ctx);
+    // A fit's held-out RMS, its reduction of the gap and its ΔBIC against the nominal.
+    let judged = |fitted: &Fitted, n_params: usize| {
+        let after = hold_rms(&fitted.model);
+        let delta_bic = bic(fitted.train_rms, train.len(), n_params) - nominal_bic;
+        (after, reduction(before, after), delta_bic)
+    };
     let mut scored: Vec<(Candidate, Scored)> = Vec::new();
     for f in fits {
-        let after = hold_rms(&f.fitted.model);
+        let (holdout_rms_after, gap_reduction, delta_bic) = judged(&f.fitted, f.n_params);
         let cand = Candidate {
             effect: f.effect.name().into(),
             variant: f.variant,
             params: f.params,
-            holdout_rms_after: after,
-            reduction: reduction(before, after),
-            delta_bic: bic(f.fitted.train_rms, train.len(), f.n_params) - nominal_bic,
+            holdout_rms_after,
+            reduction: gap_reduction,
+            delta_bic,
             n_params: f.n_params,
             nominal_kept: f.nominal_kept,
             confidence: 0.0,
             evidence: location_before.evidence(f.effect),
         };
         let fit = Scored {
-            search: Some((f.search, f.nominal_kept)),
+            search: Some(f.search),
             fitted: f.fitted,
         };
         // One candidate per effect.
@@ -371,17 +377,13 @@ pub fn diagnose(
     // The finalists' searched parameters polished on their final fits, with their spreads;
     // then judged again.
     rank(&mut scored);
-    let kept = ctx.clone().keeping(&nominal_model);
     for (c, fit) in scored.iter_mut().take(FINALISTS) {
-        let Some((search, nominal_kept)) = &mut fit.search else {
+        let Some(search) = &mut fit.search else {
             continue;
         };
-        let context = if *nominal_kept { &kept } else { &ctx };
-        search.polish(context, train, &mut fit.fitted);
-        c.holdout_rms_after = hold_rms(&fit.fitted.model);
-        c.reduction = reduction(before, c.holdout_rms_after);
-        c.delta_bic = bic(fit.fitted.train_rms, train.len(), c.n_params) - nominal_bic;
-        c.params = search.parameters(context, train, &fit.fitted);
+        let context = if c.nominal_kept { &kept } else { &ctx };
+        c.params = search.polish(context, train, &mut fit.fitted);
+        (c.holdout_rms_after, c.reduction, c.delta_bic) = judged(&fit.fitted, c.n_params);
     }
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
@@ -428,11 +430,10 @@ impl Gap {
 /// Candidates (the first ranked) whose searched parameters are polished and get their spreads.
 const FINALISTS: usize = 3;
 
-/// A candidate's fit, and where its searched parameters sit with whether the nominal was kept
-/// (none for the recalibration).
+/// A candidate's fit, and where its searched parameters sit (none for the recalibration).
 struct Scored {
     fitted: Fitted,
-    search: Option<(effects::Search, bool)>,
+    search: Option<effects::Search>,
 }
 
 /// How a model's free run on the held-out part is made: a time split's held-out runs start at

@@ -1136,6 +1136,19 @@ pub fn refine_from(model: Model, train: &Record, passes: usize) -> Option<Fitted
     Some(fitted)
 }
 
+/// The Gauss–Newton covariance σ²·(JᵀJ)⁻¹ of parameters whose free run `run` (against `y`) has
+/// the forward-difference `jacobian` (samples × parameters), σ² the residual variance; infinite
+/// when JᵀJ is singular (a parameter the record cannot see has no finite spread).
+pub fn gauss_newton_covariance(jacobian: &DMatrix<f64>, run: &[f64], y: &[f64]) -> DMatrix<f64> {
+    let (n, p) = jacobian.shape();
+    let sse: f64 = run.iter().zip(y).map(|(s, y)| (s - y).powi(2)).sum();
+    let sigma2 = sse / n.saturating_sub(p).max(1) as f64;
+    (jacobian.transpose() * jacobian).try_inverse().map_or_else(
+        || DMatrix::from_element(p, p, f64::INFINITY),
+        |c| c * sigma2,
+    )
+}
+
 /// Gauss–Newton steps after the passes of a fit: the passes land near the output-error optimum,
 /// these reach it (lightly damped, finely sampled dynamics and a noisy or coarse reading leave
 /// the passes short of it).

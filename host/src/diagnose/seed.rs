@@ -8,7 +8,7 @@
 
 use super::data::Record;
 use super::effects::{nelder_mead, Context};
-use super::model::{rms_diff, Scales};
+use super::model::{gauss_newton_covariance, rms_diff, Scales};
 use super::nominal::{fit_linear, NominalError};
 use super::{bic, reduction, Candidate, Pair, PAIR_GAIN};
 use plantlab_hil::effects::{EffectKind, EffectSet};
@@ -479,8 +479,6 @@ fn standard_deviations(
 ) -> Option<Vec<f64>> {
     let at = run(values)?;
     let (n, p) = (train.len(), values.len());
-    let sse: f64 = at.iter().zip(&train.y).map(|(s, y)| (s - y).powi(2)).sum();
-    let sigma2 = sse / n.saturating_sub(p).max(1) as f64;
     let mut jacobian = nalgebra::DMatrix::<f64>::zeros(n, p);
     for (j, a) in axes.iter().enumerate() {
         let h = if a.log {
@@ -495,16 +493,8 @@ fn standard_deviations(
             jacobian[(k, j)] = (s1 - s0) / h;
         }
     }
-    let information = jacobian.transpose() * &jacobian;
-    // A parameter the record cannot see has no finite spread.
-    let covariance = information
-        .try_inverse()
-        .unwrap_or_else(|| nalgebra::DMatrix::from_element(p, p, f64::INFINITY));
-    Some(
-        (0..p)
-            .map(|j| (sigma2 * covariance[(j, j)]).abs().sqrt())
-            .collect(),
-    )
+    let covariance = gauss_newton_covariance(&jacobian, &at, &train.y);
+    Some((0..p).map(|j| covariance[(j, j)].abs().sqrt()).collect())
 }
 
 /// The effects a seed plant is augmented with: every one of the library that makes physical

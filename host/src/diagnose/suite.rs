@@ -432,6 +432,15 @@ impl CaseResult {
     pub fn unexercised(&self) -> bool {
         self.expected != self.case.truth
     }
+
+    /// The truth in words: `a+b` for a pair, marked when it leaves no held-out trace.
+    pub fn truth_label(&self) -> String {
+        match &self.case.second {
+            Some(b) => format!("{}+{b}", self.case.truth),
+            None if self.unexercised() => format!("{} (no held-out trace)", self.case.truth),
+            None => self.case.truth.clone(),
+        }
+    }
 }
 
 /// The main parameter's relative recovery error, for effects whose simulator parameter the
@@ -590,13 +599,8 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
     let named = |v: &str| !matches!(v, "none" | "unknown" | "parameter_mismatch");
     let mut confusion: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     for r in &singles {
-        let row = if r.unexercised() {
-            format!("{} (no held-out trace)", r.case.truth)
-        } else {
-            r.case.truth.clone()
-        };
         *confusion
-            .entry(row)
+            .entry(r.truth_label())
             .or_default()
             .entry(r.verdict.clone())
             .or_default() += 1;
@@ -691,20 +695,11 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
     }
 }
 
-/// The input of `case` on machine `m`.
-fn case_input(m: &Machine, case: &Case) -> Result<Vec<f64>, DiagnoseError> {
-    Ok(excitation(
-        m,
-        case.excitation,
-        drive_range(m)?,
-        RECORD_SAMPLES,
-        case.seed,
-    ))
-}
-
 /// The record of `case` on machine `m`.
 fn case_record(m: &Machine, case: &Case) -> Result<Record, DiagnoseError> {
-    play(m, &case.effects, &case_input(m, case)?, case.seed)
+    let range = drive_range(m)?;
+    let u = excitation(m, case.excitation, range, RECORD_SAMPLES, case.seed);
+    play(m, &case.effects, &u, case.seed)
 }
 
 /// The held-out RMS of what `case`'s effects change in the output of `rec` (its record): the
@@ -714,9 +709,9 @@ fn held_out_trace(m: &Machine, case: &Case, rec: &Record) -> Result<Option<f64>,
     if case.effects.is_empty() {
         return Ok(None);
     }
-    let clean = play(m, &[], &case_input(m, case)?, case.seed)?;
-    let held_out = |r: &Record| split(r.clone(), None).map(|s| s.holdout.y);
-    Ok(Some(rms_diff(&held_out(rec)?, &held_out(&clean)?)))
+    let clean = play(m, &[], &rec.u, case.seed)?;
+    let held_out = |r: Record| split(r, None).map(|s| s.holdout.y);
+    Ok(Some(rms_diff(&held_out(rec.clone())?, &held_out(clean)?)))
 }
 
 /// The verdict `case` is scored against, given its held-out trace.
@@ -995,11 +990,7 @@ pub fn summary_lines(s: &SuiteSummary) -> String {
 pub fn case_lines(s: &SuiteSummary) -> String {
     let mut out = String::new();
     for r in &s.results {
-        let truth = match &r.case.second {
-            Some(b) => format!("{}+{b}", r.case.truth),
-            None if r.unexercised() => format!("{} (no held-out trace)", r.case.truth),
-            None => r.case.truth.clone(),
-        };
+        let truth = r.truth_label();
         let mark = if r.hit() { "ok  " } else { "MISS" };
         let why = r.error.as_deref().unwrap_or(&r.reason);
         out.push_str(&format!(
