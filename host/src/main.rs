@@ -209,6 +209,16 @@ struct DiagnoseArgs {
     /// Channel of a multi-channel record (columns u{N}, y{N}); each channel is diagnosed alone.
     #[arg(long)]
     channel: Option<usize>,
+    /// How every model's held-out free run starts: `estimate` (its state fitted by least
+    /// squares on the held-out record, as MATLAB's `compare`), `rest`, or `continue` from the
+    /// training record (a held-out record recorded right after it).
+    #[arg(long, default_value = "estimate", value_parser = clap::value_parser!(diagnose::InitialState))]
+    initial: diagnose::InitialState,
+    /// How the input moves between samples, which a continuous nominal is discretised for:
+    /// `zoh` (held), `foh` (linear) or `bandlimited` (smooth); default: chosen on the training
+    /// part (a held input is read as held).
+    #[arg(long, value_parser = clap::value_parser!(diagnose::nominal::Intersample))]
+    intersample: Option<diagnose::nominal::Intersample>,
 }
 
 fn main() -> ExitCode {
@@ -481,7 +491,11 @@ fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
         );
     }
     let spinner = identify::progress::spinner("diagnose");
-    let result = diagnose::diagnose_with_progress(real, holdout, &spec, &|s| {
+    let options = diagnose::Options {
+        initial: args.initial,
+        intersample: args.intersample,
+    };
+    let result = diagnose::diagnose_with_progress(real, holdout, &spec, &options, &|s| {
         spinner.set_message(s.to_owned())
     });
     spinner.finish_and_clear();
@@ -496,9 +510,12 @@ fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
     out.commit()?;
     let v = &d.verdict;
     plantlab_host::stdoutln!(
-        "gap: held-out RMS {:.6e} (NRMSE {:.4})",
+        "gap: held-out RMS {:.6e} (NRMSE {:.4}); initial state: {}; intersample: {} ({})",
         d.gap.rms,
-        d.gap.nrmse
+        d.gap.nrmse,
+        d.initial.name(),
+        d.intersample.map_or("as given", |i| i.name()),
+        d.intersample_basis
     );
     for c in d.candidates.iter().take(5) {
         plantlab_host::stdoutln!(

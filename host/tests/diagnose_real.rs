@@ -51,6 +51,9 @@ fn run(name: &str, real: Record, holdout: Option<Record>) -> Diagnosis {
             c.params
         );
     }
+    for a in &d.set_aside {
+        println!("  set aside: {} {}: {}", a.effect, a.variant, a.reason);
+    }
     d
 }
 
@@ -185,6 +188,10 @@ fn smart_hysteresis_piezo_record_is_hysteresis() {
         block_mean(y, m),
     );
     let d = run("smart_hysteresis", real, None);
-    assert_named_with_margin(&d, "hysteresis");
+    // The drive is a smooth sine, read as such: the piezo's loop widens with rate, and the
+    // rate-dependent form of the bank may be the closer one; either is the published hysteresis.
+    let named = d.verdict.effect.clone();
+    assert!(named.contains("hysteresis"), "{:?}", d.verdict);
+    assert_named_with_margin(&d, &named);
     assert!(d.verdict.reduction > 0.5, "{:?}", d.verdict);
 }

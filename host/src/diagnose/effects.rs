@@ -70,6 +70,43 @@ pub struct Context {
     /// The nominal's own coefficients (its `a_i`, then its input taps) held as given in every
     /// fit, only the effect's terms and an offset fitted (empty: every coefficient is refitted).
     pub kept: Vec<f64>,
+    /// The highest frequency the training input excites, Hz (see [`excited_up_to_hz`]).
+    pub excited_hz: f64,
+}
+
+/// Level below the input's peak power density (smoothed over [`EXCITED_SMOOTHING`] bins either
+/// side) under which a frequency counts as not excited: 50 dB.
+const EXCITED_FLOOR: f64 = 1e-5;
+/// Bins either side a power density is averaged over (spreads a tone's leakage evenly).
+const EXCITED_SMOOTHING: usize = 5;
+
+/// The highest frequency at which the input `u` (sampled every `dt_s`) has power within
+/// [`EXCITED_FLOOR`] of its peak, Hz: a feature above it is not identifiable from the record.
+pub fn excited_up_to_hz(u: &[f64], dt_s: f64) -> f64 {
+    use rustfft::{num_complex::Complex, FftPlanner};
+    let n = u.len();
+    if n < 4 {
+        return 0.5 / dt_s;
+    }
+    let mean = u.iter().sum::<f64>() / n as f64;
+    let mut buf: Vec<Complex<f64>> = u.iter().map(|&v| Complex::new(v - mean, 0.0)).collect();
+    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    let half: Vec<f64> = buf[..n / 2 + 1].iter().map(|c| c.norm_sqr()).collect();
+    let smoothed: Vec<f64> = (0..half.len())
+        .map(|k| {
+            let (a, b) = (
+                k.saturating_sub(EXCITED_SMOOTHING),
+                (k + EXCITED_SMOOTHING + 1).min(half.len()),
+            );
+            half[a..b].iter().sum::<f64>() / (b - a) as f64
+        })
+        .collect();
+    let peak = smoothed.iter().skip(1).copied().fold(0.0, f64::max);
+    let top = smoothed
+        .iter()
+        .rposition(|&p| p >= EXCITED_FLOOR * peak)
+        .unwrap_or(half.len() - 1);
+    top as f64 / (n as f64 * dt_s)
 }
 
 fn range(x: &[f64]) -> (f64, f64) {
@@ -95,6 +132,7 @@ impl Context {
             y_coarse: coarse,
             nominal_poles: Vec::new(),
             kept: Vec::new(),
+            excited_hz: excited_up_to_hz(&train.u, train.dt_s),
         }
     }
 
@@ -1100,6 +1138,81 @@ pub fn fit_effect(effect: Effect, ctx: &Context, train: &Record) -> Option<Effec
             unit: p,
         },
     })
+}
+
+/// How close to an edge of the unit search box a searched parameter counts as at its bound.
+const AT_BOUND: f64 = 1e-3;
+/// Share of the training samples a saturation must clip, or a dead zone hold, to be seen.
+const MIN_SHARE_AFFECTED: f64 = 0.01;
+
+/// Why the fitted effect `fit` is not identifiable from the training record `train` in `ctx`,
+/// if it is not: a searched parameter at its search bound (the record puts it beyond the
+/// searched range: an open saturation limit aside, which is a limit the record never reached),
+/// a saturation that clips or a dead zone that holds under 1 % of the training samples, a
+/// resonance above the band the input excites, the longest delay searched.
+pub fn unidentifiable(fit: &EffectFit, ctx: &Context, train: &Record) -> Option<String> {
+    let unit = &fit.search.unit;
+    let at_bound = |j: usize| {
+        unit.get(j)
+            .is_some_and(|&p| p <= AT_BOUND || p >= 1.0 - AT_BOUND)
+    };
+    let share = |hit: &dyn Fn(f64) -> bool, x: &[f64]| {
+        x.iter().filter(|&&v| hit(v)).count() as f64 / x.len().max(1) as f64
+    };
+    let s = &fit.fitted.model.structure;
+    match fit.effect {
+        Effect::Saturation => {
+            if unit.iter().any(|&p| p >= 1.0 - AT_BOUND) {
+                return Some("a limit at the search bound (45 % of the range inward)".into());
+            }
+            let (lo, hi, x) = match (&s.input, &s.output) {
+                (InputMap::Saturation { lo, hi }, _) => (*lo, *hi, &train.u),
+                (_, OutputMap::Clip { lo, hi }) => (*lo, *hi, &train.y),
+                _ => return None,
+            };
+            let clipped = share(&|v| v < lo || v > hi, x);
+            (clipped < MIN_SHARE_AFFECTED).then(|| {
+                format!(
+                    "its limits clip {:.2} % of the training samples: never reached",
+                    clipped * 100.0
+                )
+            })
+        }
+        Effect::DeadZone => {
+            if at_bound(0) || unit.get(1).is_some_and(|&p| p >= 1.0 - AT_BOUND) {
+                return Some("its centre or width at the search bound".into());
+            }
+            let InputMap::DeadZone { center, width } = s.input else {
+                return None;
+            };
+            let inside = share(&|v| (v - center).abs() < width, &train.u);
+            (inside < MIN_SHARE_AFFECTED).then(|| {
+                format!(
+                    "the input is inside its band in {:.2} % of the training samples",
+                    inside * 100.0
+                )
+            })
+        }
+        Effect::Resonance => {
+            let params = &fit.params;
+            if let Some(&f) = params.get("frequency_hz") {
+                if f > ctx.excited_hz {
+                    return Some(format!(
+                        "at {f:.4} Hz, above the {:.4} Hz the input excites",
+                        ctx.excited_hz
+                    ));
+                }
+            }
+            (0..unit.len())
+                .any(at_bound)
+                .then(|| "its frequency or damping at the search bound".into())
+        }
+        Effect::Delay => (fit.search.variant + 1 == MAX_EXTRA_DELAY)
+            .then(|| format!("{MAX_EXTRA_DELAY} samples, the longest searched")),
+        _ => (0..unit.len())
+            .any(at_bound)
+            .then(|| "a searched parameter at its search bound".into()),
+    }
 }
 
 /// Whether `effect` can be added on top of `ctx`'s base without taking a place the base already

@@ -27,15 +27,23 @@ use data::{split, DataError, Record};
 use effects::{fit_effect, fit_flexible, fit_recalibrated, Context, ALL_EFFECTS};
 use localise::{Localisation, ResidualTests};
 use model::{rms_diff, Fitted, Model, Scales};
-use nominal::{fit_linear, tf_model, DiscreteTf, NominalError};
+use nominal::{
+    fit_linear, intersample_candidates, tf_model, ContinuousTf, DiscreteTf, Intersample,
+    NominalError,
+};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
 /// The nominal model the diagnosis starts from.
 #[derive(Debug, Clone)]
 pub enum NominalSpec {
-    /// A discrete transfer function (from a TOML model, already discretised).
+    /// A discrete transfer function (from a TOML model that states its `dt`, or discretised by
+    /// the caller): used as given.
     TransferFunction(DiscreteTf),
+    /// A continuous transfer function (from a TOML model): discretised for the input's
+    /// intersample behaviour, which is chosen on the training part unless given
+    /// ([`Options::intersample`]).
+    Continuous(ContinuousTf),
     /// A linear model the tool fits on the training part, order chosen on validation error.
     Linear,
     /// A model of the diagnosis' family the user already has, e.g. identified on the machine
@@ -82,6 +90,65 @@ pub enum DiagnoseError {
 /// The schema name of the JSON.
 pub const SCHEMA: &str = "plantlab.diagnosis/1";
 
+/// How each model's free run on the held-out part starts. Every model a diagnosis compares (the
+/// nominal, each effect, the recalibration, the flexible bound) starts the same way, and no
+/// model is credited for it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialState {
+    /// The output's state at the held-out start fitted by least squares to the held-out record
+    /// (as MATLAB's `compare` does by default); a time split's run goes through the training
+    /// part first, so the effects' own states carry over.
+    #[default]
+    Estimate,
+    /// From rest at the first held-out input.
+    Rest,
+    /// Continuing from the end of the training record (a time split, or a held-out record that
+    /// was recorded right after the training one).
+    Continue,
+}
+
+impl InitialState {
+    /// Every treatment.
+    pub const ALL: [InitialState; 3] = [
+        InitialState::Estimate,
+        InitialState::Rest,
+        InitialState::Continue,
+    ];
+
+    /// The contract's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            InitialState::Estimate => "estimate",
+            InitialState::Rest => "rest",
+            InitialState::Continue => "continue",
+        }
+    }
+}
+
+impl std::str::FromStr for InitialState {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        InitialState::ALL
+            .into_iter()
+            .find(|i| i.name() == s)
+            .ok_or_else(|| {
+                format!("`{s}` is not an initial-state treatment: use estimate, rest or continue")
+            })
+    }
+}
+
+/// The choices a diagnosis can be given (the defaults are what a user gets without flags).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Options {
+    /// How the held-out free runs start.
+    pub initial: InitialState,
+    /// The input's intersample behaviour a continuous nominal is discretised for (`None`:
+    /// chosen on the training part).
+    pub intersample: Option<Intersample>,
+}
+
 /// The nominal's held-out gap.
 #[derive(Debug, Clone, Serialize)]
 pub struct Gap {
@@ -119,6 +186,22 @@ pub struct Candidate {
     pub confidence: f64,
     /// Localisation findings that agree with this effect.
     pub evidence: Vec<String>,
+    /// Its held-out error, measured minus free run (empty when it cannot run; not in the
+    /// JSON): what the significance tests compare.
+    #[serde(skip)]
+    pub holdout_error: Vec<f64>,
+}
+
+/// A candidate that was fitted but cannot be the verdict: the record does not identify it.
+#[derive(Debug, Clone, Serialize)]
+pub struct SetAside {
+    /// Contract effect name.
+    pub effect: String,
+    /// Where it sits, empty when it has one place.
+    pub variant: String,
+    /// Why, in words (a searched parameter at its search bound, a limit never reached, a
+    /// feature outside the excited band).
+    pub reason: String,
 }
 
 /// The answer.
@@ -136,6 +219,20 @@ pub struct Verdict {
     pub reduction: f64,
     /// Why, in one sentence.
     pub reason: String,
+    /// Effects that explain the record as well as the verdict's (within the held-out error's
+    /// sampling uncertainty): the record cannot tell them apart.
+    pub equivalent: Vec<Equivalent>,
+}
+
+/// An effect the record cannot tell from the verdict's.
+#[derive(Debug, Clone, Serialize)]
+pub struct Equivalent {
+    /// Contract effect name.
+    pub effect: String,
+    /// Its held-out gap reduction.
+    pub reduction: f64,
+    /// An experiment that would tell the two apart.
+    pub experiment: String,
 }
 
 /// A second effect on top of the verdict's, when the two together explain the held-out gap
@@ -172,6 +269,13 @@ pub struct Diagnosis {
     pub schema: String,
     /// How the data were split.
     pub split: String,
+    /// How the held-out free runs started (the same for every model).
+    pub initial: InitialState,
+    /// The input's intersample behaviour the nominal was discretised for (`null` for a nominal
+    /// given in discrete time).
+    pub intersample: Option<Intersample>,
+    /// Why that intersample behaviour, in words.
+    pub intersample_basis: String,
     /// The nominal, in words.
     pub nominal: String,
     /// The nominal's held-out gap.
@@ -183,6 +287,8 @@ pub struct Diagnosis {
     pub residual_tests: ResidualTests,
     /// Candidates, best first.
     pub candidates: Vec<Candidate>,
+    /// Effects fitted but not identifiable from the record, with why (never the verdict).
+    pub set_aside: Vec<SetAside>,
     /// Recalibration and flexible-model reference points.
     pub bounds: Bounds,
     /// The answer.
@@ -210,8 +316,6 @@ const WHITE_MARGIN: f64 = 3.0;
 /// How far above a quantizing sensor's rounding error (step/√12 RMS) the nominal's held-out
 /// error may be for the gap to count as noise.
 const RESOLUTION_MARGIN: f64 = 1.5;
-/// Remaining gap a named effect must leave below the recalibrated one to beat recalibration.
-const BEYOND_RECALIBRATION: f64 = 0.8;
 /// Share of the flexible model's reduction a named effect must reach not to be `unknown`.
 const EXPLAINED_SHARE: f64 = 0.5;
 /// Relative held-out RMS within which the simpler candidate is preferred.
@@ -247,58 +351,162 @@ pub(crate) fn reduction(before: f64, after: f64) -> f64 {
     }
 }
 
-/// Diagnose `real` (with an optional separate `holdout`) against `nominal`.
+/// Diagnose `real` (with an optional separate `holdout`) against `nominal`, with the default
+/// [`Options`].
 pub fn diagnose(
     real: Record,
     holdout: Option<Record>,
     nominal: &NominalSpec,
 ) -> Result<(Diagnosis, Traces), DiagnoseError> {
-    diagnose_with_progress(real, holdout, nominal, &|_| {})
+    diagnose_with_progress(real, holdout, nominal, &Options::default(), &|_| {})
 }
 
-/// [`diagnose`], telling `stage` what it is doing as each stage of the work starts.
+/// Relative training error within which the simpler intersample behaviour (held, then linear,
+/// then band-limited) is kept.
+const INTERSAMPLE_TOLERANCE: f64 = 0.02;
+
+/// The discretisation of `tf` for the input of `train`: the `given` behaviour, a held input's
+/// zero-order hold, or the kind whose nominal follows the training record best (initial state
+/// estimated), the simpler within [`INTERSAMPLE_TOLERANCE`]. With why, in words.
+fn read_continuous(
+    tf: &ContinuousTf,
+    train: &Record,
+    scales: &Scales,
+    given: Option<Intersample>,
+) -> Result<(DiscreteTf, Intersample, String), DiagnoseError> {
+    let kinds = intersample_candidates(train, given);
+    let field = |message: String| NominalError::Field {
+        path: train.name.clone().into(),
+        field: "den".into(),
+        message,
+    };
+    let mut tried = Vec::new();
+    for kind in &kinds {
+        let d = tf.discretise(train.dt_s, *kind).map_err(field)?;
+        let rms = tf_model(&d, scales)
+            .simulate_estimating_state(train, 0)
+            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &train.y));
+        tried.push((*kind, d, rms));
+    }
+    let best = tried.iter().map(|t| t.2).fold(f64::INFINITY, f64::min);
+    let pick = tried
+        .iter()
+        .position(|t| t.2 <= best * (1.0 + INTERSAMPLE_TOLERANCE))
+        .unwrap_or(0);
+    let (kind, d, _) = tried.swap_remove(pick);
+    let basis = match (given, kinds.len()) {
+        (Some(_), _) => "as given (--intersample)".to_owned(),
+        (None, 1) => "the training input is held between its changes".to_owned(),
+        (None, _) => format!(
+            "the nominal follows the training record best read so ({}; the simpler within {:.0} %)",
+            tried_line(&kinds, train, tf, scales),
+            INTERSAMPLE_TOLERANCE * 100.0
+        ),
+    };
+    Ok((d, kind, basis))
+}
+
+/// `kind: training RMS` of `tf` under each of `kinds`, for the intersample basis.
+fn tried_line(kinds: &[Intersample], train: &Record, tf: &ContinuousTf, scales: &Scales) -> String {
+    kinds
+        .iter()
+        .map(|&k| {
+            let rms = tf
+                .discretise(train.dt_s, k)
+                .ok()
+                .and_then(|d| tf_model(&d, scales).simulate_estimating_state(train, 0))
+                .map_or(f64::INFINITY, |sim| rms_diff(&sim, &train.y));
+            format!("{} {rms:.3e}", k.name())
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// [`diagnose`] with `options`, telling `stage` what it is doing as each stage of the work
+/// starts.
 pub fn diagnose_with_progress(
     real: Record,
     holdout: Option<Record>,
     nominal: &NominalSpec,
+    options: &Options,
     stage: &dyn Fn(&str),
 ) -> Result<(Diagnosis, Traces), DiagnoseError> {
     let parts = split(real, holdout)?;
     let (train, hold) = (&parts.train, &parts.holdout);
-    let lead = HeldOutRun::of(&parts);
-    let simulate_hold = |m: &Model| lead.run(|r| m.simulate(r));
-    let hold_rms = |m: &Model| lead.rms(|r| m.simulate(r));
+    let lead = HeldOutRun::of(&parts, options.initial);
+    let simulate_hold = |m: &Model| lead.run_model(m);
+    let hold_rms = |m: &Model| {
+        lead.run_model(m)
+            .map_or(f64::INFINITY, |sim| rms_diff(&sim, &hold.y))
+    };
     let scales = Scales::of(train);
-    let (nominal_model, nominal_text, user_nominal) = match nominal {
-        NominalSpec::TransferFunction(tf) => (
-            {
-                let pole = tf.largest_pole_magnitude().unwrap_or(f64::INFINITY);
-                if pole > 1.0 + 1e-9 {
-                    return Err(DiagnoseError::UnstableNominal {
-                        pole_magnitude: pole,
-                        dt_s: train.dt_s,
-                    });
-                }
-                tf_model(tf, &scales)
-            },
-            format!(
-                "transfer function, discrete num {:?} den {:?}",
-                tf.num, tf.den
-            ),
-            true,
-        ),
+    let unstable = |tf: &DiscreteTf| -> Result<(), DiagnoseError> {
+        let pole = tf.largest_pole_magnitude().unwrap_or(f64::INFINITY);
+        if pole > 1.0 + 1e-9 {
+            return Err(DiagnoseError::UnstableNominal {
+                pole_magnitude: pole,
+                dt_s: train.dt_s,
+            });
+        }
+        Ok(())
+    };
+    let described = |tf: &DiscreteTf| {
+        format!(
+            "transfer function, discrete num {:?} den {:?}",
+            tf.num, tf.den
+        )
+    };
+    let given_discrete = "the nominal is given in discrete time".to_owned();
+    let (nominal_model, nominal_text, user_nominal, intersample, intersample_basis) = match nominal
+    {
+        NominalSpec::TransferFunction(tf) => {
+            unstable(tf)?;
+            (
+                tf_model(tf, &scales),
+                described(tf),
+                true,
+                None,
+                given_discrete,
+            )
+        }
+        NominalSpec::Continuous(c) => {
+            let (tf, kind, basis) = read_continuous(c, train, &scales, options.intersample)?;
+            unstable(&tf)?;
+            let text = format!(
+                "transfer function num {:?} den {:?} (s), discretised for a {} input: {}",
+                c.num,
+                c.den,
+                kind.name(),
+                described(&tf)
+            );
+            (tf_model(&tf, &scales), text, true, Some(kind), basis)
+        }
         NominalSpec::Identified { model, description } => {
             let mut m = (**model).clone();
             m.scales = scales;
-            (m, description.clone(), true)
+            (
+                m,
+                description.clone(),
+                true,
+                None,
+                "the nominal is given in discrete time".into(),
+            )
         }
         NominalSpec::SeedPlant(seed) => return diagnose_seed_plant(&parts, seed),
         NominalSpec::Linear => {
-            let (m, order) = fit_linear(train, &scales)?;
+            let kinds = intersample_candidates(train, options.intersample);
+            let (m, order, kind) = fit_linear(train, &scales, &kinds)?;
+            let basis = if kinds.len() == 1 {
+                "the training input is held between its changes, or as given".to_owned()
+            } else {
+                "the structure (input one sample late, or at once with a tap more) chosen with the order on validation error".to_owned()
+            };
             (
                 m,
                 format!("linear, order {order} (fitted, chosen on validation error)"),
                 false,
+                Some(kind),
+                basis,
             )
         }
     };
@@ -340,6 +548,22 @@ pub fn diagnose_with_progress(
                 .as_ref()
                 .is_some_and(|r| effects::confirm_resonance(f, r, &ctx))
     });
+    // Only what the record identifies may be the verdict; the rest is listed with why.
+    let mut set_aside = Vec::new();
+    fits.retain(|f| {
+        let context = if f.nominal_kept { &kept } else { &ctx };
+        match effects::unidentifiable(f, context, train) {
+            Some(reason) => {
+                set_aside.push(SetAside {
+                    effect: f.effect.name().into(),
+                    variant: f.variant.clone(),
+                    reason,
+                });
+                false
+            }
+            None => true,
+        }
+    });
     let flexible = fit_flexible(&ctx, train);
     let held_rms = |m: Option<&Model>| m.map_or(f64::INFINITY, hold_rms);
     let recal_rms = held_rms(recalibrated.as_ref().map(|f| &f.model));
@@ -348,13 +572,15 @@ pub fn diagnose_with_progress(
     let location_before = localise::Localiser::new(hold, &nominal_hold, &ctx);
     // A fit's held-out RMS, its reduction of the gap and its ΔBIC against the nominal.
     let judged = |fitted: &Fitted, n_params: usize| {
-        let after = hold_rms(&fitted.model);
+        let error = held_out_error(simulate_hold(&fitted.model).as_deref(), &hold.y);
+        let after = rms_of(&error);
         let delta_bic = bic(fitted.train_rms, train.len(), n_params) - nominal_bic;
-        (after, reduction(before, after), delta_bic)
+        (after, reduction(before, after), delta_bic, error)
     };
     let mut scored: Vec<(Candidate, Scored)> = Vec::new();
     for f in fits {
-        let (holdout_rms_after, gap_reduction, delta_bic) = judged(&f.fitted, f.n_params);
+        let (holdout_rms_after, gap_reduction, delta_bic, holdout_error) =
+            judged(&f.fitted, f.n_params);
         let cand = Candidate {
             effect: f.effect.name().into(),
             variant: f.variant,
@@ -366,6 +592,7 @@ pub fn diagnose_with_progress(
             nominal_kept: f.nominal_kept,
             confidence: 0.0,
             evidence: location_before.evidence(f.effect),
+            holdout_error,
         };
         let fit = Scored {
             search: Some(f.search),
@@ -395,6 +622,7 @@ pub fn diagnose_with_progress(
                     nominal_kept: false,
                     confidence: 0.0,
                     evidence: Vec::new(),
+                    holdout_error: held_out_error(simulate_hold(&r.model).as_deref(), &hold.y),
                 },
                 Scored {
                     fitted: r.clone(),
@@ -412,7 +640,8 @@ pub fn diagnose_with_progress(
         [recal_rms, flex_rms],
         (user_nominal, white),
         reading_step,
-    );
+    )
+    .with_nominal_error(held_out_error(Some(&nominal_hold), &hold.y));
     stage("polishing the finalists and looking for a second effect");
     // The finalists' searched parameters polished on their final fits, with their spreads;
     // then judged again.
@@ -423,7 +652,12 @@ pub fn diagnose_with_progress(
         };
         let context = if c.nominal_kept { &kept } else { &ctx };
         c.params = search.polish(context, train, &mut fit.fitted);
-        (c.holdout_rms_after, c.reduction, c.delta_bic) = judged(&fit.fitted, c.n_params);
+        (
+            c.holdout_rms_after,
+            c.reduction,
+            c.delta_bic,
+            c.holdout_error,
+        ) = judged(&fit.fitted, c.n_params);
     }
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
@@ -444,7 +678,19 @@ pub fn diagnose_with_progress(
     let location = location_before.localise(&augmented);
     let candidates = scored.into_iter().map(|(c, _)| c).collect();
     let about = [parts.description, nominal_text];
-    let d = references.diagnosis(about, location, residual_tests, candidates, (verdict, pair));
+    let reading = Reading {
+        initial: options.initial,
+        intersample,
+        intersample_basis,
+    };
+    let d = references.diagnosis(
+        about,
+        reading,
+        location,
+        residual_tests,
+        (candidates, set_aside),
+        (verdict, pair),
+    );
     let runs = Traces {
         holdout: parts.holdout,
         nominal: nominal_hold,
@@ -476,23 +722,62 @@ struct Scored {
     search: Option<effects::Search>,
 }
 
-/// How a model's free run on the held-out part is made: a time split's held-out runs start at
-/// the record's beginning (joined once, scored after), a separate held-out record from rest.
+/// How a model's free run on the held-out part is made ([`InitialState`]): from the state
+/// estimated on the held-out record (a time split's run goes through the training part first),
+/// from rest, or continuing from the training record (joined once, scored after).
 struct HeldOutRun<'a> {
     hold: &'a Record,
     joined: Option<(Record, usize)>,
+    initial: InitialState,
 }
 
 impl<'a> HeldOutRun<'a> {
-    fn of(parts: &'a data::Split) -> Self {
+    fn of(parts: &'a data::Split, initial: InitialState) -> Self {
         let hold = &parts.holdout;
+        let before = match (initial, &parts.lead) {
+            (InitialState::Rest, _) => None,
+            (_, Some(lead)) => Some(lead),
+            (InitialState::Continue, None) => Some(&parts.train),
+            (InitialState::Estimate, None) => None,
+        };
         Self {
             hold,
-            joined: parts.lead.as_ref().map(|l| (l.followed_by(hold), l.len())),
+            joined: before.map(|l| (l.followed_by(hold), l.len())),
+            initial,
         }
     }
 
-    /// The held-out samples of `simulate`'s free run.
+    /// The treatment a simulator's own free run gets (it starts at rest, or goes through the
+    /// training part of a time split): its state cannot be estimated.
+    fn simulator_initial(&self) -> InitialState {
+        if self.joined.is_some() {
+            InitialState::Continue
+        } else {
+            InitialState::Rest
+        }
+    }
+
+    /// The held-out samples of `m`'s free run.
+    fn run_model(&self, m: &Model) -> Option<Vec<f64>> {
+        let tail = |(y, from): (Vec<f64>, usize)| {
+            let mut y = y;
+            y.split_off(from)
+        };
+        match (self.initial, &self.joined) {
+            (InitialState::Rest, _) => m.simulate_from_rest(self.hold),
+            (InitialState::Estimate, Some((record, from))) => m
+                .simulate_estimating_state(record, *from)
+                .map(|y| tail((y, *from))),
+            (InitialState::Estimate, None) => m.simulate_estimating_state(self.hold, 0),
+            (InitialState::Continue, Some((record, from))) => {
+                m.simulate(record).map(|y| tail((y, *from)))
+            }
+            (InitialState::Continue, None) => m.simulate(self.hold),
+        }
+    }
+
+    /// The held-out samples of a simulator's free run `simulate` (see
+    /// [`HeldOutRun::simulator_initial`]).
     fn run(&self, simulate: impl Fn(&Record) -> Option<Vec<f64>>) -> Option<Vec<f64>> {
         match &self.joined {
             Some((record, from)) => simulate(record).map(|mut y| y.split_off(*from)),
@@ -500,10 +785,98 @@ impl<'a> HeldOutRun<'a> {
         }
     }
 
-    /// The held-out RMS error of `simulate`'s free run (∞ when it cannot run).
+    /// The held-out RMS error of a simulator's free run `simulate` (∞ when it cannot run).
     fn rms(&self, simulate: impl Fn(&Record) -> Option<Vec<f64>>) -> f64 {
         self.run(simulate)
             .map_or(f64::INFINITY, |sim| rms_diff(&sim, &self.hold.y))
+    }
+}
+
+/// How the held-out runs started and how the input was read, for the JSON.
+struct Reading {
+    initial: InitialState,
+    intersample: Option<Intersample>,
+    intersample_basis: String,
+}
+
+/// The held-out error `y − run` (empty when there is no run).
+fn held_out_error(run: Option<&[f64]>, y: &[f64]) -> Vec<f64> {
+    run.map_or_else(Vec::new, |r| y.iter().zip(r).map(|(y, s)| y - s).collect())
+}
+
+/// RMS of an error (∞ when empty: the model could not run).
+fn rms_of(error: &[f64]) -> f64 {
+    if error.is_empty() {
+        f64::INFINITY
+    } else {
+        (error.iter().map(|e| e * e).sum::<f64>() / error.len() as f64).sqrt()
+    }
+}
+
+/// Batches a comparison of held-out errors is made over, at least.
+const MIN_BATCHES: usize = 20;
+
+/// How much smaller `better`'s held-out squared errors are than `worse`'s, in standard errors:
+/// the held-out record cut into batches, in each the log of the ratio of the two mean squared
+/// errors, and the t statistic of their mean. A batch is twice the lag at which the loss
+/// difference's autocorrelation first falls below 0.05 (a free run's errors are correlated over
+/// the plant's time constants), so batches are close to independent; there are at least
+/// [`MIN_BATCHES`]. The log ratio weighs each batch by its relative improvement, so a few
+/// bursts of a large error do not drown a consistent one. Positive when `better` is better; ∞
+/// when only `better` runs, −∞ when only `worse` does.
+pub fn improvement_z(worse: &[f64], better: &[f64]) -> f64 {
+    match (worse.is_empty(), better.is_empty()) {
+        (_, true) => return f64::NEG_INFINITY,
+        (true, false) => return f64::INFINITY,
+        _ => {}
+    }
+    let n = worse.len().min(better.len());
+    if n < 2 * MIN_BATCHES {
+        return 0.0;
+    }
+    let d: Vec<f64> = worse
+        .iter()
+        .zip(better)
+        .map(|(a, b)| a * a - b * b)
+        .collect();
+    let mean = d.iter().sum::<f64>() / n as f64;
+    let centred: Vec<f64> = d.iter().map(|v| v - mean).collect();
+    let var0 = centred.iter().map(|v| v * v).sum::<f64>();
+    let max_batch = n / MIN_BATCHES;
+    let mut decorrelated = max_batch;
+    if var0 > 0.0 {
+        for lag in 1..max_batch {
+            let c: f64 = centred[lag..]
+                .iter()
+                .zip(&centred)
+                .map(|(a, b)| a * b)
+                .sum::<f64>()
+                / var0;
+            if c < 0.05 {
+                decorrelated = lag;
+                break;
+            }
+        }
+    }
+    let batch = (2 * decorrelated).clamp(1, max_batch);
+    let energy = |e: &[f64]| e.iter().map(|v| v * v).sum::<f64>().max(1e-300);
+    let ratios: Vec<f64> = worse[..n]
+        .chunks_exact(batch)
+        .zip(better[..n].chunks_exact(batch))
+        .map(|(a, b)| (energy(a) / energy(b)).ln())
+        .collect();
+    let m = ratios.len() as f64;
+    let rm = ratios.iter().sum::<f64>() / m;
+    let var = ratios.iter().map(|r| (r - rm) * (r - rm)).sum::<f64>() / (m - 1.0).max(1.0);
+    let se = (var / m).sqrt();
+    if se > 1e-12 * rm.abs().max(1e-300) {
+        rm / se
+    } else if rm > 0.0 {
+        f64::INFINITY
+    } else if rm < 0.0 {
+        f64::NEG_INFINITY
+    } else {
+        0.0
     }
 }
 
@@ -548,6 +921,8 @@ struct References {
     /// Held-out RMS within which a model matches the reading (its rounding error; 0 when the
     /// reading's step is unknown): a fit that gets there is as good as any other.
     reading_floor: f64,
+    /// The nominal's held-out error (empty: unknown, the held-out RMS alone decides).
+    nominal_error: Vec<f64>,
 }
 
 impl References {
@@ -568,7 +943,15 @@ impl References {
             user_nominal,
             white,
             reading_floor: reading_floor(reading_step),
+            nominal_error: Vec::new(),
         }
+    }
+
+    /// The same references with the nominal's held-out error `error`, for the significance
+    /// tests.
+    fn with_nominal_error(mut self, error: Vec<f64>) -> Self {
+        self.nominal_error = error;
+        self
     }
 
     /// The diagnosis `about` a split and a nominal (both in words), the gap's `location` and
@@ -576,20 +959,25 @@ impl References {
     fn diagnosis(
         &self,
         about: [String; 2],
+        reading: Reading,
         location: Localisation,
         tests: ResidualTests,
-        candidates: Vec<Candidate>,
+        (candidates, set_aside): (Vec<Candidate>, Vec<SetAside>),
         answer: (Verdict, Option<Pair>),
     ) -> Diagnosis {
         let [split, nominal] = about;
         Diagnosis {
             schema: SCHEMA.into(),
             split,
+            initial: reading.initial,
+            intersample: reading.intersample,
+            intersample_basis: reading.intersample_basis,
             nominal,
             gap: self.gap.clone(),
             location,
             residual_tests: tests,
             candidates,
+            set_aside,
             bounds: Bounds {
                 recalibrated_rms: self.recal_rms,
                 flexible_rms: self.flex_rms,
@@ -614,7 +1002,7 @@ fn diagnose_seed_plant(
     use plantlab_hil::effects::EffectKind;
     use plantlab_hil::plant::PlantSpec;
     let (train, hold) = (&parts.train, &parts.holdout);
-    let lead = HeldOutRun::of(parts);
+    let lead = HeldOutRun::of(parts, InitialState::Continue);
     let ctx = seed::linear_context(train)?;
     let sensor_lsb = nominal.sensor_lsb();
     let sizes = seed::Sizes::of(train).with_stage_of(&ctx, sensor_lsb);
@@ -640,21 +1028,23 @@ fn diagnose_seed_plant(
     let flex_rms =
         fit_flexible(&ctx, train).map_or(f64::INFINITY, |f| lead.rms(|r| f.model.simulate(r)));
     let location_before = localise::Localiser::new(hold, &nominal_hold, &ctx);
-    let judged = |f: &seed::SeedFit, after: f64| {
+    let judged = |f: &seed::SeedFit| {
         let evidence = ALL_EFFECTS
             .iter()
             .find(|e| e.name() == f.kind.name())
             .map(|&e| location_before.evidence(e))
             .unwrap_or_default();
+        let error = held_out_error(run_hold(&f.spec).as_deref(), &hold.y);
+        let after = (rms_of(&error), error);
         let c = seed::candidate(f, after, before, nominal_bic, train.len(), evidence);
         (c, f.spec.clone())
     };
-    let mut scored: Vec<(Candidate, PlantSpec)> =
-        fits.iter().map(|f| judged(f, hold_rms(&f.spec))).collect();
-    let recal_rms = recalibrated
+    let mut scored: Vec<(Candidate, PlantSpec)> = fits.iter().map(judged).collect();
+    let recal = recalibrated.as_ref().map(judged);
+    let recal_rms = recal
         .as_ref()
-        .map_or(f64::INFINITY, |r| hold_rms(&r.spec));
-    scored.extend(recalibrated.iter().map(|r| judged(r, recal_rms)));
+        .map_or(f64::INFINITY, |r| r.0.holdout_rms_after);
+    scored.extend(recal);
     let residual_tests = location_before.tests();
     // The reading's floor is the plant's own sensor's count.
     let white = is_white(&residual_tests, within_reading(before, sensor_lsb));
@@ -664,7 +1054,8 @@ fn diagnose_seed_plant(
         [recal_rms, flex_rms],
         (true, white),
         sensor_lsb,
-    );
+    )
+    .with_nominal_error(held_out_error(Some(&nominal_hold), &hold.y));
     let verdict = judge(&mut scored, &references);
     let verdicts_fit = scored.iter().find(|(c, _)| c.effect == verdict.effect);
     let pair = verdicts_fit
@@ -691,7 +1082,19 @@ fn diagnose_seed_plant(
     let location = location_before.localise(&augmented);
     let candidates = scored.into_iter().map(|(c, _)| c).collect();
     let about = [parts.description.clone(), nominal.describe()];
-    let d = references.diagnosis(about, location, residual_tests, candidates, (verdict, pair));
+    let reading = Reading {
+        initial: lead.simulator_initial(),
+        intersample: Some(Intersample::Zoh),
+        intersample_basis: "the simulator holds its input over each period".into(),
+    };
+    let d = references.diagnosis(
+        about,
+        reading,
+        location,
+        residual_tests,
+        (candidates, Vec::new()),
+        (verdict, pair),
+    );
     let runs = Traces {
         holdout: hold.clone(),
         nominal: nominal_hold,
@@ -830,6 +1233,57 @@ fn verdict(effect: &str, raw_confidence: f64, reduction: f64, reason: String) ->
         raw_confidence,
         reduction,
         reason,
+        equivalent: Vec::new(),
+    }
+}
+
+/// Standard errors by which a candidate's held-out squared error must be below another's to
+/// count as better ([`improvement_z`]): the larger of the several comparisons a verdict makes
+/// stays rare on equal models.
+const Z_SIGNIFICANT: f64 = 3.0;
+/// Standard errors below which two candidates are equivalent on the record.
+const Z_EQUIVALENT: f64 = 1.0;
+
+/// How much better `better` does than a model with held-out error `worse` (RMS `worse_rms`),
+/// in standard errors ([`improvement_z`]); without the errors, ±∞ by the RMS alone.
+fn z_over(better: &Candidate, worse: &[f64], worse_rms: f64) -> f64 {
+    if better.holdout_error.is_empty() || worse.is_empty() {
+        return if better.holdout_rms_after < worse_rms {
+            f64::INFINITY
+        } else {
+            f64::NEG_INFINITY
+        };
+    }
+    improvement_z(worse, &better.holdout_error)
+}
+
+/// The separation `z` (standard errors) as a share of certainty, 0 at z ≤ 0 and near 1 past
+/// about 6.
+fn separation(z: f64) -> f64 {
+    if z.is_nan() || z <= 0.0 {
+        0.0
+    } else if z.is_infinite() {
+        1.0
+    } else {
+        z * z / (z * z + 4.0)
+    }
+}
+
+/// What experiment tells `a` from `b` when a record cannot.
+fn telling_apart(a: &str, b: &str) -> &'static str {
+    let pair = |x: &str, y: &str| (a == x && b == y) || (a == y && b == x);
+    let friction = |x: &str| x == "coulomb_friction" || x == "stribeck_friction";
+    let play = |x: &str| x == "hysteresis" || x == "backlash" || x == "rate_dependent_hysteresis";
+    if (friction(a) && play(b)) || (friction(b) && play(a)) {
+        "a velocity reversal held at rest, and the same loop at several rates: friction acts on the output's velocity, a play on the input's path"
+    } else if pair("delay", "actuator_lag") {
+        "a step: a delay shifts it, a lag rounds it"
+    } else if pair("creep", "drift") || pair("creep", "actuator_lag") {
+        "a long hold after a step: creep settles logarithmically with the drive, drift goes on without it"
+    } else if pair("saturation", "cubic_stiffness") {
+        "steps of several sizes: saturation caps the drive, a stiffening spring bends the static curve"
+    } else {
+        "an input that excites where the two differ: steps of several sizes, a rate sweep, a reversal at rest"
     }
 }
 
@@ -865,8 +1319,44 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
     let best_red = scored.first().map_or(0.0, |c| c.0.reduction.max(0.0));
     let second_red = scored.get(1).map_or(0.0, |c| c.0.reduction.max(0.0));
     let top_any = best_red.max(flex_red);
-    // Separation from the runner-up and share of the flexible bound both feed the confidence.
-    let margin = ((best_red - second_red) / best_red.max(1e-12)).clamp(0.0, 1.0);
+    let nominal_z = scored
+        .first()
+        .map_or(0.0, |c| z_over(&c.0, &r.nominal_error, before));
+    // Separation from the runner-up (the first candidate that is not the winner's extension or
+    // its base), in the held-out errors' own uncertainty, and share of the flexible bound both
+    // feed the confidence.
+    let nested = |a: &str, b: &str| {
+        EXTENSIONS
+            .iter()
+            .any(|&(x, y)| (x, y) == (a, b) || (y, x) == (a, b))
+    };
+    let runner_up_z = scored.first().map_or(0.0, |(best, _)| {
+        scored
+            .iter()
+            .skip(1)
+            .find(|(c, _)| !nested(&c.effect, &best.effect))
+            .map_or(f64::INFINITY, |(c, _)| {
+                z_over(best, &c.holdout_error, c.holdout_rms_after)
+            })
+    });
+    let margin = separation(runner_up_z);
+    let equivalent: Vec<Equivalent> = scored.first().map_or_else(Vec::new, |(best, _)| {
+        scored
+            .iter()
+            .skip(1)
+            .filter(|(c, _)| {
+                c.effect != "parameter_mismatch"
+                    && !nested(&c.effect, &best.effect)
+                    && c.reduction >= NOISE_FLOOR_REDUCTION
+                    && z_over(best, &c.holdout_error, c.holdout_rms_after) < Z_EQUIVALENT
+            })
+            .map(|(c, _)| Equivalent {
+                effect: c.effect.clone(),
+                reduction: c.reduction,
+                experiment: telling_apart(&best.effect, &c.effect).into(),
+            })
+            .collect()
+    });
     let share = if flex_red > best_red {
         best_red / flex_red
     } else {
@@ -880,7 +1370,7 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
             (share * 0.5 * r / best_red.max(1e-12)).clamp(0.0, 1.0) * (1.0 - margin)
         };
     }
-    if top_any < NOISE_FLOOR_REDUCTION {
+    if top_any < NOISE_FLOOR_REDUCTION || nominal_z < Z_SIGNIFICANT {
         let (effect, why) = if white {
             (
                 "none",
@@ -897,9 +1387,10 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
             (1.0 - top_any / NOISE_FLOOR_REDUCTION).clamp(0.0, 1.0),
             0.0,
             format!(
-                "no model shrinks the held-out gap by {:.0} % or more (best {:.1} %): {why}",
+                "no model shrinks the held-out gap by {:.0} % or more beyond its sampling uncertainty (best {:.1} %, {:.1} standard errors): {why}",
                 NOISE_FLOOR_REDUCTION * 100.0,
-                top_any * 100.0
+                top_any * 100.0,
+                nominal_z
             ),
         );
     }
@@ -912,32 +1403,41 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
         } else {
             "to within the reading's rounding error, beyond which no refit is evidence".into()
         };
-        return verdict(
-            &best.effect,
-            best.confidence,
-            best.reduction,
-            format!(
-                "{} on the nominal as given closes {:.1} % of the held-out gap, {how_close} (recalibrated {:.1} %, flexible bound {:.1} %)",
-                best.effect,
-                best_red * 100.0,
-                reduction(before, recal_rms) * 100.0,
-                flex_red * 100.0
+        return with_equivalents(
+            verdict(
+                &best.effect,
+                best.confidence,
+                best.reduction,
+                format!(
+                    "{} on the nominal as given closes {:.1} % of the held-out gap, {how_close} (recalibrated {:.1} %, flexible bound {:.1} %)",
+                    best.effect,
+                    best_red * 100.0,
+                    reduction(before, recal_rms) * 100.0,
+                    flex_red * 100.0
+                ),
             ),
+            equivalent,
         );
     }
     if user_nominal && best.effect != "parameter_mismatch" {
         let recal_red = reduction(before, recal_rms);
+        let recal_error = scored
+            .iter()
+            .find(|c| c.0.effect == "parameter_mismatch")
+            .map_or(&[][..], |c| &c.0.holdout_error[..]);
         if recal_red >= NOISE_FLOOR_REDUCTION
-            && best.holdout_rms_after > BEYOND_RECALIBRATION * recal_rms
+            && z_over(best, recal_error, recal_rms) < Z_SIGNIFICANT
         {
             return verdict(
                 "parameter_mismatch",
                 (recal_red / best_red.max(1e-12)).clamp(0.0, 1.0),
                 recal_red,
                 format!(
-                    "recalibrating the nominal closes {:.1} % of the gap and {} adds too little beyond it",
+                    "recalibrating the nominal closes {:.1} % of the gap and {} does not do better beyond the held-out error's sampling uncertainty ({:.1} standard errors, {} needed)",
                     recal_red * 100.0,
-                    best.effect
+                    best.effect,
+                    z_over(best, recal_error, recal_rms),
+                    Z_SIGNIFICANT
                 ),
             );
         }
@@ -955,18 +1455,37 @@ fn decide<M>(scored: &mut [(Candidate, M)], r: &References) -> Verdict {
             ),
         );
     }
-    verdict(
-        &best.effect,
-        best.confidence,
-        best.reduction,
-        format!(
-            "{} closes {:.1} % of the held-out gap (runner-up {:.1} %, flexible bound {:.1} %)",
-            best.effect,
-            best_red * 100.0,
-            second_red * 100.0,
-            flex_red * 100.0
+    with_equivalents(
+        verdict(
+            &best.effect,
+            best.confidence,
+            best.reduction,
+            format!(
+                "{} closes {:.1} % of the held-out gap (runner-up {:.1} %, {:.1} standard errors behind; flexible bound {:.1} %)",
+                best.effect,
+                best_red * 100.0,
+                second_red * 100.0,
+                runner_up_z,
+                flex_red * 100.0
+            ),
         ),
+        equivalent,
     )
+}
+
+/// `v` with the effects `equivalent` to its own on the record, named in its reason with the
+/// experiment that would tell them apart.
+fn with_equivalents(mut v: Verdict, equivalent: Vec<Equivalent>) -> Verdict {
+    for e in &equivalent {
+        v.reason.push_str(&format!(
+            "; {} does as well on this record ({:.1} %): {}",
+            e.effect,
+            e.reduction * 100.0,
+            e.experiment
+        ));
+    }
+    v.equivalent = equivalent;
+    v
 }
 
 #[cfg(test)]
@@ -986,6 +1505,7 @@ mod tests {
             nominal_kept: kept,
             confidence: 0.0,
             evidence: Vec::new(),
+            holdout_error: Vec::new(),
         }
     }
 

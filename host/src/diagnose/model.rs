@@ -914,6 +914,67 @@ impl Model {
         Some(correction)
     }
 
+    /// Free run over `rec` whose output state at sample `at` (its last `na` values) is
+    /// corrected by least squares so that the run fits the measured `rec.y[at..]`: the state
+    /// the run is judged from, estimated from the data it is judged on, as MATLAB's `compare`
+    /// does by default. The poles' free response to each of those values is the basis; with
+    /// output-history features the correction passes through the linear part only. `None` when
+    /// the run diverges.
+    pub fn simulate_estimating_state(&self, rec: &Record, at: usize) -> Option<Vec<f64>> {
+        let st = &self.structure;
+        let sig = st.signals(rec, &self.scales);
+        let start = st.start().min(rec.len());
+        let initial = initial_condition(&rec.y[..start]);
+        let mut run = self.run(rec, &sig, &initial)?;
+        let (na, n) = (st.na, run.len());
+        let at = at.max(start);
+        if na > 0 && n > at + 2 * na {
+            let rows = n - at;
+            let mut basis = DMatrix::<f64>::zeros(rows, na);
+            let mut responses = Vec::with_capacity(na);
+            for i in 0..na {
+                let mut unit = vec![0.0; na];
+                unit[i] = 1.0;
+                let h = free_response(&self.theta[..na], &unit, at, n);
+                basis.column_mut(i).copy_from_slice(&h[at..]);
+                responses.push(h);
+            }
+            let e = DVector::from_iterator(rows, (at..n).map(|k| rec.y[k] - run[k]));
+            if let Some((correction, _, _)) = solve_scaled(basis, &e) {
+                for (c, h) in correction.iter().zip(&responses) {
+                    for k in at..n {
+                        run[k] += c * h[k];
+                    }
+                }
+            }
+        }
+        Some(self.read(run, start))
+    }
+
+    /// Free run over `rec` from rest: the output's initial values at the linear part's
+    /// equilibrium for the record's first (transformed) input. `None` when the run diverges.
+    pub fn simulate_from_rest(&self, rec: &Record) -> Option<Vec<f64>> {
+        let st = &self.structure;
+        let sig = st.signals(rec, &self.scales);
+        let start = st.start().min(rec.len());
+        let (na, nb) = (st.na, st.nb);
+        let a_sum: f64 = self.theta[..na].iter().sum();
+        let b_sum: f64 = self.theta[na..na + nb].iter().sum();
+        let bias = if st.bias {
+            self.theta.last().copied().unwrap_or(0.0)
+        } else {
+            0.0
+        };
+        let v0 = sig.v.first().copied().unwrap_or(0.0);
+        let rest = if (1.0 - a_sum).abs() > 1e-9 {
+            (b_sum * v0 + bias) / (1.0 - a_sum)
+        } else {
+            rec.y.first().copied().unwrap_or(0.0)
+        };
+        let run = self.run(rec, &sig, &vec![rest; start])?;
+        Some(self.read(run, start))
+    }
+
     /// The free run over the signals `sig` of `rec` from the initial values `initial` (the
     /// state that feeds back: unrounded), or `None` when it diverges.
     fn run(&self, rec: &Record, sig: &Signals, initial: &[f64]) -> Option<Vec<f64>> {

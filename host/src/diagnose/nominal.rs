@@ -115,6 +115,22 @@ impl DiscreteTf {
     }
 }
 
+/// A continuous transfer function `num(s)/den(s)`, descending powers of s (proper).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContinuousTf {
+    /// Numerator coefficients.
+    pub num: Vec<f64>,
+    /// Denominator coefficients.
+    pub den: Vec<f64>,
+}
+
+impl ContinuousTf {
+    /// Discretised at `dt_s` for an input that moves as `intersample` says ([`discretise`]).
+    pub fn discretise(&self, dt_s: f64, intersample: Intersample) -> Result<DiscreteTf, String> {
+        discretise(&self.num, &self.den, dt_s, intersample)
+    }
+}
+
 /// Iterations the Schur decomposition of a companion matrix may take: a decomposition of user
 /// data never runs unbounded.
 const SCHUR_MAX_ITERATIONS: usize = 10_000;
@@ -173,9 +189,69 @@ pub fn state_space_tf(a: &DMatrix<f64>, b: &[f64], c: &[f64]) -> (Vec<f64>, Vec<
     (num, den)
 }
 
+/// How the input moves between its samples: what a continuous nominal is discretised under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Intersample {
+    /// Held over each sample period (a DAC, a stepped or PWM-averaged drive).
+    Zoh,
+    /// Linear between samples (a first-order, triangle hold).
+    Foh,
+    /// Smooth and band-limited well below the Nyquist frequency (a generator's multisine,
+    /// filtered noise): the discrete model matches the continuous response over the band.
+    Bandlimited,
+}
+
+impl Intersample {
+    /// Every kind, the simplest first (the order ties are broken in).
+    pub const ALL: [Intersample; 3] =
+        [Intersample::Zoh, Intersample::Foh, Intersample::Bandlimited];
+
+    /// The contract's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Intersample::Zoh => "zoh",
+            Intersample::Foh => "foh",
+            Intersample::Bandlimited => "bandlimited",
+        }
+    }
+}
+
+impl std::str::FromStr for Intersample {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Intersample::ALL
+            .into_iter()
+            .find(|i| i.name() == s)
+            .ok_or_else(|| {
+                format!("`{s}` is not an intersample behaviour: use zoh, foh or bandlimited")
+            })
+    }
+}
+
+/// Highest frequency, as a share of the Nyquist frequency, over which the band-limited
+/// discretisation matches the continuous response.
+const BANDLIMITED_SHARE_OF_NYQUIST: f64 = 0.5;
+/// Frequencies of that match.
+const BANDLIMITED_GRID: usize = 256;
+
 /// Exact zero-order-hold discretisation of the continuous `num(s)/den(s)` (descending powers of s,
 /// proper) at period `dt_s`.
 pub fn zoh_discretise(num: &[f64], den: &[f64], dt_s: f64) -> Result<DiscreteTf, String> {
+    discretise(num, den, dt_s, Intersample::Zoh)
+}
+
+/// The continuous `num(s)/den(s)` (descending powers of s, proper) discretised at period `dt_s`
+/// for an input that moves as `intersample` says between samples: exact for a held and for a
+/// linear input; for a band-limited one, the poles mapped exactly and the numerator fitted by
+/// least squares to the continuous frequency response up to half the Nyquist frequency.
+pub fn discretise(
+    num: &[f64],
+    den: &[f64],
+    dt_s: f64,
+    intersample: Intersample,
+) -> Result<DiscreteTf, String> {
     let lead = *den.first().ok_or("`den` is empty")?;
     if lead == 0.0 {
         return Err("leading `den` coefficient is 0".into());
@@ -196,10 +272,12 @@ pub fn zoh_discretise(num: &[f64], den: &[f64], dt_s: f64) -> Result<DiscreteTf,
             den: vec![1.0],
         });
     }
-    // Controllable canonical form of the strictly proper part plus the feedthrough.
+    // Controllable canonical form of the strictly proper part plus the feedthrough, augmented
+    // with the input and its slope: exp of [[A, B, 0], [0, 0, 1], [0, 0, 0]]·dt gives the
+    // transition, the held input's and the slope's integrals.
     let d = b[0];
     let c: Vec<f64> = (1..=n).map(|i| b[i] - d * a[i]).collect();
-    let mut big = DMatrix::<f64>::zeros(n + 1, n + 1);
+    let mut big = DMatrix::<f64>::zeros(n + 2, n + 2);
     for j in 0..n {
         big[(0, j)] = -a[j + 1] * dt_s;
     }
@@ -207,14 +285,32 @@ pub fn zoh_discretise(num: &[f64], den: &[f64], dt_s: f64) -> Result<DiscreteTf,
         big[(i, i - 1)] = dt_s;
     }
     big[(0, n)] = dt_s;
+    big[(n, n + 1)] = dt_s;
     let e = big.exp();
     let ad = e.view((0, 0), (n, n)).into_owned();
-    let bd = e.view((0, n), (n, 1)).into_owned();
+    let held = e.view((0, n), (n, 1)).into_owned();
     let cd = DMatrix::from_row_slice(1, n, &c);
     let den_z = char_poly(&ad);
-    // Markov parameters h_0 = d, h_k = C Ad^{k-1} Bd; numerator = den * h truncated at order n.
-    let mut h = vec![d];
-    let mut x = bd;
+    if intersample == Intersample::Bandlimited {
+        let num_z = bandlimited_numerator(&a, &b, &den_z, dt_s)?;
+        return Ok(DiscreteTf {
+            num: num_z,
+            den: den_z,
+        });
+    }
+    // A linear input: x_{k+1} = Ad x_k + Γ1 u_k + Γ2 (u_{k+1} − u_k) with Γ2 the slope's
+    // integral over dt; in w = x − Γ2 u it is causal with input matrix Ad Γ2 + Γ1 − Γ2 and
+    // feedthrough d + C Γ2.
+    let (input, feedthrough) = match intersample {
+        Intersample::Foh => {
+            let g2 = e.view((0, n + 1), (n, 1)).into_owned() / dt_s;
+            (&ad * &g2 + &held - &g2, d + (&cd * &g2)[(0, 0)])
+        }
+        _ => (held, d),
+    };
+    // Markov parameters h_0 = d, h_k = C Ad^{k-1} B; numerator = den * h truncated at order n.
+    let mut h = vec![feedthrough];
+    let mut x = input;
     for _ in 1..=n {
         h.push((&cd * &x)[(0, 0)]);
         x = &ad * x;
@@ -226,6 +322,47 @@ pub fn zoh_discretise(num: &[f64], den: &[f64], dt_s: f64) -> Result<DiscreteTf,
         num: num_z,
         den: den_z,
     })
+}
+
+/// The numerator (powers of z⁻¹, degree of `den_z`) whose ratio to `den_z` best matches, by
+/// least squares over frequencies up to [`BANDLIMITED_SHARE_OF_NYQUIST`] of the Nyquist
+/// frequency, the continuous `b(s)/a(s)` (monic, descending powers, same length).
+fn bandlimited_numerator(
+    a: &[f64],
+    b: &[f64],
+    den_z: &[f64],
+    dt_s: f64,
+) -> Result<Vec<f64>, String> {
+    let n = den_z.len() - 1;
+    let poly = |p: &[f64], s: Complex64| {
+        p.iter()
+            .fold(Complex64::new(0.0, 0.0), |acc, c| acc * s + c)
+    };
+    let w_max = BANDLIMITED_SHARE_OF_NYQUIST * std::f64::consts::PI / dt_s;
+    let mut x = DMatrix::<f64>::zeros(2 * BANDLIMITED_GRID, n + 1);
+    let mut t = nalgebra::DVector::<f64>::zeros(2 * BANDLIMITED_GRID);
+    for g in 0..BANDLIMITED_GRID {
+        let w = w_max * g as f64 / (BANDLIMITED_GRID - 1) as f64;
+        let s = Complex64::new(0.0, w);
+        let target = poly(b, s) / poly(a, s);
+        let zinv = Complex64::from_polar(1.0, -w * dt_s);
+        let denominator = den_z
+            .iter()
+            .rev()
+            .fold(Complex64::new(0.0, 0.0), |acc, c| acc * zinv + c);
+        for i in 0..=n {
+            let basis = zinv.powi(i as i32) / denominator;
+            x[(2 * g, i)] = basis.re;
+            x[(2 * g + 1, i)] = basis.im;
+        }
+        t[2 * g] = target.re;
+        t[2 * g + 1] = target.im;
+    }
+    let svd = x.svd(true, true);
+    let solution = svd
+        .solve(&t, 1e-12)
+        .map_err(|e| format!("band-limited discretisation: {e}"))?;
+    Ok(solution.iter().copied().collect())
 }
 
 fn read_text(path: &Path) -> Result<String, NominalError> {
@@ -262,7 +399,7 @@ pub fn read_nominal(
     let text = read_text(path)?;
     let kind = parse_toml::<KindOnly>(&text, path)?.kind;
     if !KNOWN_PLANTS.contains(&kind.as_str()) {
-        return transfer_function_of(&text, path, dt_s).map(NominalSpec::TransferFunction);
+        return transfer_function_nominal(&text, path, dt_s);
     }
     let name = path.display().to_string();
     let spec = PlantSpec::from_toml(&text, &name).map_err(|e| match e {
@@ -284,12 +421,47 @@ pub fn read_nominal(
     )?)))
 }
 
-/// The transfer function of TOML `text` (of `path`), discretised at `dt_s`.
+/// The transfer function of TOML `text` (of `path`), discretised at `dt_s` (a continuous one
+/// under a zero-order hold).
 pub fn transfer_function_of(
     text: &str,
     path: &Path,
     dt_s: f64,
 ) -> Result<DiscreteTf, NominalError> {
+    match transfer_function_form(text, path, dt_s)? {
+        TfForm::Continuous(c) => {
+            c.discretise(dt_s, Intersample::Zoh)
+                .map_err(|message| NominalError::Field {
+                    path: path.to_owned(),
+                    field: "den".into(),
+                    message,
+                })
+        }
+        TfForm::Discrete(d) => Ok(d),
+    }
+}
+
+/// A transfer-function file's model: discrete (it states its `dt`) or continuous.
+enum TfForm {
+    Discrete(DiscreteTf),
+    Continuous(ContinuousTf),
+}
+
+/// The nominal of transfer-function TOML `text` (of `path`) for data sampled every `dt_s`: a
+/// discrete one as given, a continuous one kept continuous (discretised once the input's
+/// intersample behaviour is known, [`ContinuousTf::discretise`]).
+pub fn transfer_function_nominal(
+    text: &str,
+    path: &Path,
+    dt_s: f64,
+) -> Result<NominalSpec, NominalError> {
+    Ok(match transfer_function_form(text, path, dt_s)? {
+        TfForm::Discrete(d) => NominalSpec::TransferFunction(d),
+        TfForm::Continuous(c) => NominalSpec::Continuous(c),
+    })
+}
+
+fn transfer_function_form(text: &str, path: &Path, dt_s: f64) -> Result<TfForm, NominalError> {
     let parsed: TransferFunctionToml = parse_toml(text, path)?;
     let field = |field: &str, message: String| NominalError::Field {
         path: path.to_owned(),
@@ -326,12 +498,21 @@ pub fn transfer_function_of(
                 return Err(field("den", "den[0] must not be 0".into()));
             }
             let d0 = parsed.den[0];
-            Ok(DiscreteTf {
+            Ok(TfForm::Discrete(DiscreteTf {
                 num: parsed.num.iter().map(|v| v / d0).collect(),
                 den: parsed.den.iter().map(|v| v / d0).collect(),
-            })
+            }))
         }
-        None => zoh_discretise(&parsed.num, &parsed.den, dt_s).map_err(|m| field("den", m)),
+        None => {
+            let c = ContinuousTf {
+                num: parsed.num,
+                den: parsed.den,
+            };
+            // Refused now, with the file, if it cannot be discretised at all.
+            c.discretise(dt_s, Intersample::Zoh)
+                .map_err(|m| field("den", m))?;
+            Ok(TfForm::Continuous(c))
+        }
     }
 }
 
@@ -364,29 +545,82 @@ const VALIDATION_FRACTION: f64 = 0.25;
 /// Relative validation error within which the lower order is preferred.
 const ORDER_TOLERANCE: f64 = 0.02;
 
+/// Share of an input's consecutive samples that repeat exactly above which it is held between
+/// its changes (a stepped or zero-order-held drive): a sampled smooth signal never repeats.
+const HELD_REPEAT_SHARE: f64 = 0.5;
+
+/// Whether the input `u` is held between its changes (see [`HELD_REPEAT_SHARE`]).
+pub fn input_is_held(u: &[f64]) -> bool {
+    let repeats = u.windows(2).filter(|w| w[0] == w[1]).count();
+    repeats as f64 >= HELD_REPEAT_SHARE * u.len().saturating_sub(1) as f64
+}
+
+/// The intersample behaviours a nominal is tried under on `train`: the one `given`, a held
+/// input's zero-order hold, or every kind.
+pub fn intersample_candidates(train: &Record, given: Option<Intersample>) -> Vec<Intersample> {
+    match given {
+        Some(i) => vec![i],
+        None if input_is_held(&train.u) => vec![Intersample::Zoh],
+        None => Intersample::ALL.to_vec(),
+    }
+}
+
 /// Fit the `linear` nominal: orders 1..=6 fitted on the first 75 % of `train`, the one with the
 /// lowest free-run validation error on the rest (the lowest order within 2 % of it) refitted on
-/// all of `train`. Returns the model and the chosen order.
-pub fn fit_linear(train: &Record, scales: &Scales) -> Result<(Model, usize), NominalError> {
+/// all of `train`. Under a zero-order hold the input enters one sample late; linear or smooth
+/// between samples it enters at once with one tap more (`intersample`: the kinds tried, see
+/// [`intersample_candidates`]). Returns the model, the chosen order and how the input was read.
+pub fn fit_linear(
+    train: &Record,
+    scales: &Scales,
+    intersample: &[Intersample],
+) -> Result<(Model, usize, Intersample), NominalError> {
     let cut = ((1.0 - VALIDATION_FRACTION) * train.len() as f64) as usize;
     let (est, val) = (train.slice(0..cut), train.slice(cut..train.len()));
-    let scores: Vec<(usize, f64)> = (1..=MAX_LINEAR_ORDER)
-        .map(|n| {
-            let s = Structure::linear(n, n, 1);
-            let v = fit(&s, &est, scales, NOMINAL_PASSES)
+    let held = intersample.contains(&Intersample::Zoh);
+    let smooth = intersample.iter().any(|&i| i != Intersample::Zoh);
+    let kinds: Vec<Intersample> = [
+        held.then_some(Intersample::Zoh),
+        smooth.then_some(Intersample::Foh),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let scores: Vec<(usize, Intersample, f64)> = (1..=MAX_LINEAR_ORDER)
+        .flat_map(|n| kinds.iter().map(move |&k| (n, k)))
+        .map(|(n, k)| {
+            let v = fit(&linear_structure(n, k), &est, scales, NOMINAL_PASSES)
                 .map_or(f64::INFINITY, |f| f.model.rms_error(&val));
-            (n, v)
+            (n, k, v)
         })
         .collect();
-    let best = scores.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+    let best = scores.iter().map(|s| s.2).fold(f64::INFINITY, f64::min);
     if !best.is_finite() {
         return Err(NominalError::NoFit(train.name.clone()));
     }
-    let order = scores
+    let (order, kind) = scores
         .iter()
-        .find(|s| s.1 <= best * (1.0 + ORDER_TOLERANCE))
-        .map_or(1, |s| s.0);
-    Ok((fit_linear_of_order(train, scales, order)?, order))
+        .find(|s| s.2 <= best * (1.0 + ORDER_TOLERANCE))
+        .map_or((1, Intersample::Zoh), |s| (s.0, s.1));
+    let model = fit(
+        &linear_structure(order, kind),
+        train,
+        scales,
+        NOMINAL_PASSES,
+    )
+    .filter(|f| f.train_rms.is_finite())
+    .map(|f| f.model)
+    .ok_or_else(|| NominalError::NoFit(train.name.clone()))?;
+    Ok((model, order, kind))
+}
+
+/// The linear structure of order `n` for an input read as `intersample`: one sample late under
+/// a hold, at once with a tap more otherwise.
+fn linear_structure(n: usize, intersample: Intersample) -> Structure {
+    match intersample {
+        Intersample::Zoh => Structure::linear(n, n, 1),
+        _ => Structure::linear(n, n + 1, 0),
+    }
 }
 
 /// The linear model of order `order` (delay one sample, a constant term) fitted on `train`.

@@ -9,7 +9,7 @@
 use super::data::Record;
 use super::effects::{nelder_mead, Context};
 use super::model::{gauss_newton_covariance, rms_diff, Scales};
-use super::nominal::{fit_linear, NominalError};
+use super::nominal::{fit_linear, Intersample, NominalError};
 use super::{bic, reduction, Candidate, Pair, PAIR_GAIN};
 use plantlab_hil::effects::{EffectKind, EffectSet};
 use plantlab_hil::plant::{Plant, PlantSpec};
@@ -522,14 +522,14 @@ pub(super) fn fit_all(
 /// input range): the tool's own linear fit.
 pub(super) fn linear_context(train: &Record) -> Result<Context, NominalError> {
     let scales = Scales::of(train);
-    let (m, _) = fit_linear(train, &scales)?;
+    let (m, _, _) = fit_linear(train, &scales, &[Intersample::Zoh])?;
     Ok(Context::new(m.structure.clone(), train, scales).starting_from(&m))
 }
 
 /// The candidate of fit `f` judged on the held-out part.
 pub(super) fn candidate(
     f: &SeedFit,
-    after: f64,
+    (after, holdout_error): (f64, Vec<f64>),
     before: f64,
     nominal_bic: f64,
     train_len: usize,
@@ -546,6 +546,7 @@ pub(super) fn candidate(
         nominal_kept: f.kind != EffectKind::ParameterMismatch,
         confidence: 0.0,
         evidence,
+        holdout_error,
     }
 }
 
