@@ -19,6 +19,8 @@ use crate::params::{
     CascadeParams, FuzzyPidParams, MlpParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams,
     SlidingModeParams, TaskSpaceParams,
 };
+use postcard::experimental::max_size::MaxSize;
+use postcard_schema::Schema;
 use serde::{Deserialize, Serialize};
 
 /// Protocol version carried in [`Hello`]; bumped on any incompatible change.
@@ -27,54 +29,101 @@ pub const PROTOCOL_VERSION: u16 = 1;
 /// Most signal channels a [`Sensor`] or [`Actuate`] frame carries.
 pub const MAX_CHANNELS: usize = 4;
 
-/// Largest un-stuffed payload: tag, postcard body and CRC, in bytes (room for a Configure
-/// carrying the 61 weights of the MLP feedforward).
-pub const MAX_PAYLOAD_LEN: usize = 320;
+/// Largest un-stuffed payload, in bytes: the tag, the longest postcard body any frame kind can
+/// have (postcard's `MaxSize`, derived from the types: a Configure carrying the 61 weights of the
+/// MLP feedforward) and the CRC.
+pub const MAX_PAYLOAD_LEN: usize = 1 + max_body_len() + 2;
 
 /// Largest frame on the wire, in bytes: payload, COBS overhead and the `0x00` delimiter.
 pub const MAX_FRAME_LEN: usize = MAX_PAYLOAD_LEN + MAX_PAYLOAD_LEN / 254 + 1 + 1;
 
-/// The field layout of every frame, in declaration order; [`SCHEMA_HASH`] is its FNV-1a hash, so
-/// two sides built from different layouts refuse each other at Hello. Edit with the types.
-pub const SCHEMA: &str = "plantlab/1;max_payload:320;\
-Hello{protocol_version:u16,schema_hash:u32,build:str32,capabilities:u32,cost_clock_hz:u32};\
-Configure{link:LinkConfig{timeout_ms:u32,max_consecutive_bad_frames:u16},\
-controller:enum{Off,PiezoStage{dt_s:f32,feedforward:bool,sensor_lsb_m:f32,dac_lsb_v:f32,\
-axes:[PiezoAxis{kp_v_per_m:f32,ki_v_per_m_s:f32,u_min_v:f32,u_max_v:f32,u_safe_v:f32,\
-gain_m_per_v:f32,bouc_wen:{alpha:f32,beta_per_v:f32,gamma_per_v:f32}};2]},\
-Pid{io:LoopIo{dt_s:f32,sensor_lsb:f32,dac_lsb:f32,u_min:f32,u_max:f32,u_safe:f32},kp:f32,\
-ki_per_s:f32,kd_s:f32,derivative_filter_s:f32},\
-FuzzyPid{io:LoopIo,kp0:f32,ti0_s:f32,td0_s:f32,e_scale:f32,ec_scale:f32,dkp:f32,dti_s:f32,\
-dtd_s:f32,derivative_filter_s:f32},\
-SlidingMode{io:LoopIo,lambda_per_s:f32,lambda_i_per_s2:f32,k:f32,boundary_layer:f32,\
-model:{a0_per_s2:f32,a1_per_s:f32,b:f32,c:f32},derivative_filter_s:f32},\
-PrandtlIshlinskii{io:LoopIo,kp_v_per_m:f32,ki_v_per_m_s:f32,\
-model:{thresholds_v:vec12<f32>,weights_m_per_v:vec12<f32>}},\
-Cascade{io:LoopIo,inner_kp:f32,inner_kd_s:f32,outer_kp:f32,outer_ki_per_s:f32,\
-outer_loop:bool,inner_reference_limit:f32,derivative_filter_s:f32,output:enum{Torque,DifferentialThrust{\
-arm_m:f32,hover_thrust_g:f32,slope_g_per_us:f32,offset_g:f32,pwm_min_us:f32,pwm_max_us:f32}}},\
-TaskSpace{dt_s:f32,joint_lsb_rad:f32,task_lsb_m:f32,torque_lsb_nm:f32,torque_limit_nm:f32,\
-kp_n_per_m:[f32;2],kd_n_s_per_m:[f32;2],derivative_filter_s:f32,arm:{length_m:[f32;2],\
-mass_kg:[f32;2],com_m:[f32;2],inertia_kg_m2:[f32;2],gravity_m_s2:f32},law:enum{TransposeJacobian,\
-ModifiedTransposeJacobian{e_max_m:[f32;2],e_dot_max_m_s:[f32;2],k_max:f32},ComputedTorque},\
-friction:enum{None,LuGre{fc_nm:f32,fs_nm:f32,stribeck_rad_s:f32,sigma0_nm_per_rad:f32,\
-sigma1_nm_s_per_rad:f32,sigma2_nm_s_per_rad:f32},Rbf{centres:u8,omega_max_rad_s:f32,\
-width_rad_s:f32,gain:f32,leakage:f32,weight_limit_nm:f32,lambda_per_s:f32}}},\
-Mlp{io:LoopIo,input_scale:[f32;3],hidden_weights:vec36<f32>,hidden_biases:vec12<f32>,\
-output_weights:vec12<f32>,output_bias:f32}}};\
-Sensor{seq:u32,t_us:u32,y:vec4<i32>,r:vec4<i32>};\
-Actuate{seq:u32,u:vec4<i32>,cost:u32,flags:u8};\
-Status{configured:bool,failsafe:bool,counters:{frames_ok:u32,bad_cobs:u32,bad_crc:u32,\
-bad_decode:u32,oversize:u32,timeouts:u32,failsafe_entries:u32}};\
-ErrorReport{code:enum{VersionMismatch,BadConfiguration,NotConfigured,UnsupportedLaw},\
-field:str32,value:f32}";
+// The decoder's buffer holds any frame a sender can build, stuffing and delimiter included.
+const _: () = assert!(MAX_FRAME_LEN >= corncobs::max_encoded_len(MAX_PAYLOAD_LEN));
 
-/// FNV-1a (32-bit) hash of [`SCHEMA`].
-pub const SCHEMA_HASH: u32 = fnv1a32(SCHEMA.as_bytes());
+/// The longest postcard body of any frame kind, in bytes.
+const fn max_body_len() -> usize {
+    let sizes = [
+        Hello::POSTCARD_MAX_SIZE,
+        Configure::POSTCARD_MAX_SIZE,
+        Sensor::POSTCARD_MAX_SIZE,
+        Actuate::POSTCARD_MAX_SIZE,
+        Status::POSTCARD_MAX_SIZE,
+        ErrorReport::POSTCARD_MAX_SIZE,
+    ];
+    let mut longest = 0;
+    let mut rest: &[usize] = &sizes;
+    while let [size, tail @ ..] = rest {
+        if *size > longest {
+            longest = *size;
+        }
+        rest = tail;
+    }
+    longest
+}
+
+/// Hash of the wire layout of every frame kind, derived from the types: for each kind its tag,
+/// the 64-bit FNV-1a hash of its postcard schema (field names, field types and order, enum
+/// variant names and order; `postcard_schema`'s `Schema` derive) and its largest body (which
+/// carries the capacities of its vectors and strings), folded with [`PROTOCOL_VERSION`] into a
+/// 32-bit FNV-1a. Two sides built from different layouts refuse each other at Hello.
+pub const SCHEMA_HASH: u32 = schema_hash();
+
+/// See [`SCHEMA_HASH`].
+const fn schema_hash() -> u32 {
+    use postcard_schema::key::hash::fnv1a64::hash_ty_path;
+    let kinds: [(u8, [u8; 8], usize); 6] = [
+        (
+            TAG_HELLO,
+            hash_ty_path::<Hello>("Hello"),
+            Hello::POSTCARD_MAX_SIZE,
+        ),
+        (
+            TAG_CONFIGURE,
+            hash_ty_path::<Configure>("Configure"),
+            Configure::POSTCARD_MAX_SIZE,
+        ),
+        (
+            TAG_SENSOR,
+            hash_ty_path::<Sensor>("Sensor"),
+            Sensor::POSTCARD_MAX_SIZE,
+        ),
+        (
+            TAG_ACTUATE,
+            hash_ty_path::<Actuate>("Actuate"),
+            Actuate::POSTCARD_MAX_SIZE,
+        ),
+        (
+            TAG_STATUS,
+            hash_ty_path::<Status>("Status"),
+            Status::POSTCARD_MAX_SIZE,
+        ),
+        (
+            TAG_ERROR,
+            hash_ty_path::<ErrorReport>("ErrorReport"),
+            ErrorReport::POSTCARD_MAX_SIZE,
+        ),
+    ];
+    let mut hash = fnv1a32_update(FNV1A32_BASIS, &PROTOCOL_VERSION.to_le_bytes());
+    let mut rest: &[(u8, [u8; 8], usize)] = &kinds;
+    while let [(tag, layout, max_len), tail @ ..] = rest {
+        hash = fnv1a32_update(hash, &[*tag]);
+        hash = fnv1a32_update(hash, layout);
+        hash = fnv1a32_update(hash, &(*max_len as u32).to_le_bytes());
+        rest = tail;
+    }
+    hash
+}
+
+/// Offset basis of the 32-bit FNV-1a hash.
+const FNV1A32_BASIS: u32 = 0x811c_9dc5;
 
 /// 32-bit FNV-1a, usable in constants.
 pub const fn fnv1a32(bytes: &[u8]) -> u32 {
-    let mut hash: u32 = 0x811c_9dc5;
+    fnv1a32_update(FNV1A32_BASIS, bytes)
+}
+
+/// Continue a 32-bit FNV-1a `hash` with `bytes`.
+const fn fnv1a32_update(mut hash: u32, bytes: &[u8]) -> u32 {
     let mut rest = bytes;
     while let [byte, tail @ ..] = rest {
         hash ^= *byte as u32;
@@ -153,7 +202,7 @@ fn encode_body<T: Serialize>(value: &T, buf: &mut [u8]) -> postcard::Result<usiz
 pub type Channels = heapless::Vec<i32, MAX_CHANNELS>;
 
 /// Handshake: sent by the firmware at start and in answer to a host's Hello.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct Hello {
     /// [`PROTOCOL_VERSION`] of the sender.
     pub protocol_version: u16,
@@ -198,7 +247,7 @@ fn truncated<const N: usize>(text: &str) -> heapless::String<N> {
 }
 
 /// Link supervision settings of the firmware.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct LinkConfig {
     /// Silence after which the firmware enters failsafe, in milliseconds of its own clock.
     pub timeout_ms: u32,
@@ -216,7 +265,7 @@ impl Default for LinkConfig {
 }
 
 /// Which control law to run, with its parameters. Variants are appended only (wire index).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum ControllerConfig {
     /// No law: every output at its safe value.
     Off,
@@ -239,7 +288,7 @@ pub enum ControllerConfig {
 }
 
 /// Select and parameterise the firmware's control law.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct Configure {
     /// Link supervision.
     pub link: LinkConfig,
@@ -248,7 +297,7 @@ pub struct Configure {
 }
 
 /// Plant → firmware: one sample of the measured outputs and references.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct Sensor {
     /// Frame counter, +1 per control step; the Actuate answer carries the same value.
     pub seq: u32,
@@ -261,7 +310,7 @@ pub struct Sensor {
 }
 
 /// Bit flags of an [`Actuate`] frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(transparent)]
 pub struct ActuateFlags(pub u8);
 
@@ -282,7 +331,7 @@ impl ActuateFlags {
 }
 
 /// Firmware → plant: the outputs for the Sensor frame with the same `seq`.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct Actuate {
     /// `seq` of the Sensor frame this answers.
     pub seq: u32,
@@ -295,7 +344,7 @@ pub struct Actuate {
 }
 
 /// Link statistics kept by either side.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct LinkCounters {
     /// Frames received and decoded.
     pub frames_ok: u32,
@@ -325,7 +374,7 @@ impl LinkCounters {
 
 /// Firmware state and link statistics; the answer to an accepted Configure, and sent on
 /// entering failsafe.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct Status {
     /// A law is configured.
     pub configured: bool,
@@ -336,7 +385,7 @@ pub struct Status {
 }
 
 /// What an [`ErrorReport`] is about. Variants are appended only (wire index).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum ErrorCode {
     /// The peer's Hello has another protocol version or schema.
     VersionMismatch,
@@ -349,7 +398,7 @@ pub enum ErrorCode {
 }
 
 /// Firmware → host: a refused request, naming the offending field.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub struct ErrorReport {
     /// Kind of error.
     pub code: ErrorCode,
@@ -511,9 +560,9 @@ mod tests {
     }
 
     #[test]
-    fn schema_hash_is_fnv1a_of_schema() {
+    fn fnv1a32_is_the_reference_hash() {
         assert_eq!(fnv1a32(b""), 0x811c_9dc5);
         assert_eq!(fnv1a32(b"a"), 0xe40c_292c);
-        assert_eq!(SCHEMA_HASH, fnv1a32(SCHEMA.as_bytes()));
+        assert_eq!(fnv1a32(b"foobar"), 0xbf9c_f968);
     }
 }

@@ -1,5 +1,7 @@
 //! Controller parameters, in SI units, as `identify` writes them and `Configure` carries them.
 
+use postcard::experimental::max_size::MaxSize;
+use postcard_schema::Schema;
 use serde::{Deserialize, Serialize};
 
 mod laws;
@@ -8,7 +10,7 @@ pub use laws::*;
 /// Rate-independent Bouc–Wen hysteresis (n = 1) of a piezo stack, written in volts:
 /// `h' = α·u' − β·|u'|·h − γ·u'·|h|`, where `h` is the hysteretic voltage and the stack
 /// displacement is `d·(u − h)`. (The seed's `h_m = d·h` form, divided through by `d`.)
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct BoucWenParams {
     /// α, dimensionless.
@@ -42,7 +44,7 @@ impl BoucWenParams {
 }
 
 /// One axis of the piezo-stage controller.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct PiezoAxisParams {
     /// Proportional gain, in V/m.
@@ -63,7 +65,7 @@ pub struct PiezoAxisParams {
 }
 
 /// XY piezo stage controller: per-axis PI with anti-windup plus Bouc–Wen inverse feedforward.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct PiezoStageParams {
     /// Control period, in s.

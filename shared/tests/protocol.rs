@@ -3,7 +3,7 @@
 use plantlab_shared::frame::{
     LinkCounters, TAG_ACTUATE, TAG_CONFIGURE, TAG_ERROR, TAG_HELLO, TAG_SENSOR, TAG_STATUS,
 };
-use plantlab_shared::params::PiezoStageParams;
+use plantlab_shared::params::{LoopIo, MlpParams, PidParams, PiezoStageParams};
 use plantlab_shared::*;
 use proptest::prelude::*;
 
@@ -104,10 +104,94 @@ fn tags_are_explicit_and_distinct() {
     assert_eq!(tags, vec![1, 2, 2, 3, 4, 5, 6]);
 }
 
-/// Pins the wire bytes of the lockstep frames: a change here is a protocol change (bump
-/// PROTOCOL_VERSION and SCHEMA together).
+/// Pins the wire bytes of every frame kind (postcard body, CRC, COBS): a change here is a
+/// protocol change, and [`SCHEMA_HASH`] changes with it (see `schema_hash_is_pinned`).
 #[test]
-fn golden_bytes_of_lockstep_frames() {
+fn golden_bytes_of_every_frame_kind() {
+    let hello = Frame::Hello(Hello {
+        protocol_version: 1,
+        schema_hash: 0x1234_5678,
+        build: "fw".try_into().unwrap(),
+        capabilities: 0b1_1111_1111,
+        cost_clock_hz: 25_000_000,
+    });
+    assert_eq!(
+        encode(&hello),
+        // COBS code 19 (no zero in the payload), tag 1, protocol_version 1, schema_hash as a
+        // varint, build "fw" (length 2), capabilities 511, cost_clock_hz 25 MHz, CRC 0xffd5.
+        vec![19, 1, 1, 248, 172, 209, 145, 1, 2, 102, 119, 255, 3, 192, 240, 245, 11, 213, 255, 0]
+    );
+    let link = LinkConfig {
+        timeout_ms: 500,
+        max_consecutive_bad_frames: 8,
+    };
+    let off = Frame::Configure(Configure {
+        link,
+        controller: ControllerConfig::Off,
+    });
+    // Tag 2, timeout_ms 500, max_consecutive_bad_frames 8, variant 0 (Off), CRC 0xd0ca.
+    assert_eq!(encode(&off), vec![5, 2, 244, 3, 8, 3, 202, 208, 0]);
+    let pid = Frame::Configure(Configure {
+        link,
+        controller: ControllerConfig::Pid(PidParams {
+            io: LoopIo {
+                dt_s: 1e-3,
+                sensor_lsb: 1.0,
+                dac_lsb: 0.5,
+                u_min: -2.0,
+                u_max: 4.0,
+                u_safe: 0.0,
+            },
+            kp: 2.0,
+            ki_per_s: 0.25,
+            kd_s: 0.0,
+            derivative_filter_s: 1.0,
+        }),
+    });
+    // The payload before stuffing, assembled field by field: f32 little-endian, 4 bytes each.
+    let mut payload = vec![TAG_CONFIGURE, 244, 3, 8, 2];
+    for v in [1e-3f32, 1.0, 0.5, -2.0, 4.0, 0.0, 2.0, 0.25, 0.0, 1.0] {
+        payload.extend_from_slice(&v.to_le_bytes());
+    }
+    assert_eq!(encode(&pid), stuff(&payload));
+    assert_eq!(
+        encode(&pid),
+        vec![
+            10, 2, 244, 3, 8, 2, 111, 18, 131, 58, 1, 3, 128, 63, 1, 1, 2, 63, 1, 1, 2, 192, 1, 3,
+            128, 64, 1, 1, 1, 1, 1, 1, 2, 64, 1, 3, 128, 62, 1, 1, 1, 1, 1, 5, 128, 63, 179, 100,
+            0
+        ]
+    );
+    let status = Frame::Status(Status {
+        configured: true,
+        failsafe: false,
+        counters: LinkCounters {
+            frames_ok: 300,
+            bad_cobs: 1,
+            bad_crc: 2,
+            bad_decode: 3,
+            oversize: 4,
+            timeouts: 5,
+            failsafe_entries: 6,
+        },
+    });
+    // Tag 5, configured 1, failsafe 0 (a COBS code), frames_ok 300, the other counters, CRC
+    // 0x1cf5.
+    assert_eq!(
+        encode(&status),
+        vec![3, 5, 1, 11, 172, 2, 1, 2, 3, 4, 5, 6, 245, 28, 0]
+    );
+    let error = Frame::Error(ErrorReport::new(
+        ErrorCode::BadConfiguration,
+        "io.dt_s",
+        0.0,
+    ));
+    // Tag 6, code 1 (BadConfiguration), field "io.dt_s" (length 7), value 0.0 (four zeros,
+    // four COBS codes), CRC 0x33d1.
+    assert_eq!(
+        encode(&error),
+        vec![11, 6, 1, 7, 105, 111, 46, 100, 116, 95, 115, 1, 1, 1, 3, 209, 51, 0]
+    );
     let sensor = Frame::Sensor(Sensor {
         seq: 1,
         t_us: 100,
@@ -133,6 +217,39 @@ fn golden_bytes_of_lockstep_frames() {
         // Tag 4, seq 1, u [1000, 2], cost 300, flags 1, CRC 0x16af.
         vec![12, 4, 1, 2, 208, 15, 4, 172, 2, 1, 175, 22, 0]
     );
+}
+
+/// The layout hash both sides compare at Hello, derived from the types: pinned, so that a
+/// change of any frame's fields, field order, enum variants or capacities shows here (and in
+/// the golden bytes) rather than only as a refused handshake with an older build.
+#[test]
+fn schema_hash_is_pinned() {
+    assert_eq!(SCHEMA_HASH, 0xd74f_ef5b, "{SCHEMA_HASH:#010x}");
+}
+
+/// The largest payload is the longest body (a Configure of the MLP feedforward) plus tag and
+/// CRC, and every frame kind's largest instance encodes within it.
+#[test]
+fn max_payload_len_is_the_longest_body() {
+    use postcard::experimental::max_size::MaxSize;
+    assert_eq!(MAX_PAYLOAD_LEN, 1 + Configure::POSTCARD_MAX_SIZE + 2);
+    let mlp = Frame::Configure(Configure {
+        link: LinkConfig {
+            timeout_ms: u32::MAX,
+            max_consecutive_bad_frames: u16::MAX,
+        },
+        controller: ControllerConfig::Mlp(MlpParams::untrained(LoopIo::LAB_1KHZ, 7)),
+    });
+    let hello = Frame::Hello(Hello {
+        protocol_version: u16::MAX,
+        schema_hash: u32::MAX,
+        build: "x".repeat(32).as_str().try_into().unwrap(),
+        capabilities: u32::MAX,
+        cost_clock_hz: u32::MAX,
+    });
+    for frame in [mlp, hello] {
+        assert!(encode(&frame).len() <= MAX_FRAME_LEN);
+    }
 }
 
 /// The compact sizes the QEMU throughput depends on, for the piezo stage at full stroke.

@@ -7,6 +7,8 @@
 //! "the output unit" below, and their drive anything (volts, percent of stroke), "the drive unit".
 
 use super::InvalidParam;
+use postcard::experimental::max_size::MaxSize;
+use postcard_schema::Schema;
 use serde::{Deserialize, Serialize};
 
 /// Most play operators of a Prandtl–Ishlinskii model carried by a Configure frame.
@@ -29,7 +31,7 @@ fn non_negative(field: &'static str, value: f32) -> Result<(), InvalidParam> {
 }
 
 /// Sample period, scales and drive limits of a single-input single-output loop.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct LoopIo {
     /// Control period, in s.
@@ -94,7 +96,7 @@ impl LoopIo {
 /// anti-windup and output limits. The gains share one sign: all ≥ 0 (direct acting), or all ≤ 0
 /// (reverse acting, for a plant whose output falls as the drive rises, such as the seed-4 trim
 /// under a stern interceptor).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct PidParams {
     /// Period, scales and limits.
@@ -128,7 +130,7 @@ impl PidParams {
 /// `Kp = kp0 + dkp·ΔKp`, `Ti = ti0 + dti·ΔTi`, `Td = td0 + dtd·ΔTd`, where ΔKp, ΔTi, ΔTd ∈ [−3, 3]
 /// come from the seed's three 7×7 rule tables with inputs `e·e_scale` and `ė·ec_scale`, both
 /// clamped to [−3, 3].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct FuzzyPidParams {
     /// Period, scales and limits.
@@ -197,7 +199,7 @@ impl FuzzyPidParams {
 
 /// Second-order model of a plant, `ÿ = −a0·y − a1·ẏ + b·u + c`, for a sliding-mode law's
 /// equivalent control.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct SecondOrderModel {
     /// Stiffness term a0, in 1/s².
@@ -215,7 +217,7 @@ pub struct SecondOrderModel {
 /// `u_eq = (a0·y + a1·ẏ − c + r̈ − λ·x̃̇ − λi·x̃)/b` makes `ṡ = 0` on the model and `sat` is the
 /// unit saturation (boundary layer φ). Drive clamped to the limits (0–100 % for the seed's
 /// interceptor).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct SlidingModeParams {
     /// Period, scales and limits.
@@ -259,7 +261,7 @@ impl SlidingModeParams {
 /// `x = Σ w_i·p_i`, each play operator `p_i = max(u − r_i, min(u + r_i, p_i(t − T)))`.
 /// Thresholds ascending from `r_0 = 0` (the linear part); every partial sum `w_0 + … + w_i`
 /// positive (a monotone loop, hence an exact inverse).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct PrandtlIshlinskiiModel {
     /// Thresholds r_i, in V.
@@ -298,7 +300,7 @@ impl PrandtlIshlinskiiModel {
 
 /// Prandtl–Ishlinskii inverse feedforward plus PI feedback (seed 5), in fixed point on one axis:
 /// `u = Γ⁻¹[x_d] + kp·e + ki·∫e dt`, the analytical inverse `Γ⁻¹` of the model, in volts.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct PrandtlIshlinskiiParams {
     /// Period, scales (output unit m, drive unit V) and limits (|u| < 30 000 V).
@@ -325,7 +327,7 @@ impl PrandtlIshlinskiiParams {
 
 /// Rotor thrust map `thrust = slope·pulse + offset` of a 1-DOF multirotor rig (seed 3: T-motor
 /// 2213, `thrust = 1.361·PWM − 257.58` g), two rotors at ±`arm_m` from the pivot.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct ThrustMap {
     /// Distance of each rotor from the pivot, in m.
@@ -358,7 +360,7 @@ impl ThrustMap {
 }
 
 /// What the cascade drives.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum CascadeOutput {
     /// Channel 0: the torque, in DAC counts of `io.dac_lsb` N·m.
     Torque,
@@ -374,7 +376,7 @@ pub enum CascadeOutput {
 /// loop off the inner loop runs alone on `v = r` (within `±v_max`): the seed's configuration for
 /// identifying the inner loop in the loop and its "inner controller alone". Channel 0 of a
 /// Sensor frame carries θ and its reference.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct CascadeParams {
     /// Period, scales (output unit rad, drive unit N·m) and torque limits.
@@ -438,7 +440,7 @@ pub const MAX_RBF_CENTRES: usize = 25;
 
 /// A planar two-link arm: link lengths, masses, centres of mass and inertias (seed 2; the seed's
 /// own values are not legible, [`TwoLinkArm::LAB`] is a small lab arm).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct TwoLinkArm {
     /// Link lengths l1, l2, in m.
@@ -466,7 +468,7 @@ impl TwoLinkArm {
 
 /// LuGre joint friction (seed 2): `g(ω) = Fc + (Fs − Fc)·exp(−(ω/ωs)²)`,
 /// `ż = ω − σ0·|ω|·z/g(ω)`, `τ_f = σ0·z + σ1·ż + σ2·ω`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct LuGreParams {
     /// Coulomb level Fc, in N·m.
@@ -517,7 +519,7 @@ impl LuGreParams {
 /// `φ_j = exp(−(ω − μ_j)²/σ²)` with the centres μ_j spread evenly over `±omega_max`, weights
 /// adapted online `Ẇ = Γ·(φ·s − κ·W)` with the joint's tracking signal `s = Jᵀ(ė + λ·e)` and kept
 /// within `±weight_limit`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct RbfParams {
     /// Centres per joint (2 … 25).
@@ -578,7 +580,7 @@ impl RbfParams {
 }
 
 /// The task-space law.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum TaskSpaceLaw {
     /// Transpose Jacobian: `τ = Jᵀ(Kp·e + Kd·ė)`.
     TransposeJacobian,
@@ -598,7 +600,7 @@ pub enum TaskSpaceLaw {
 }
 
 /// Joint friction compensation added to the task-space torque.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum FrictionCompensation {
     /// None.
     None,
@@ -611,7 +613,7 @@ pub enum FrictionCompensation {
 /// Task-space control of a two-link arm (seed 2). Sensor channels 0 and 1: joint angles θ1, θ2
 /// (`y`) and the desired end-effector position xd, yd (`r`); Actuate channels 0 and 1: the joint
 /// torques. Errors `e = xd − x(θ)` in task space; rates by filtered backward differences.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct TaskSpaceParams {
     /// Control period, in s.
@@ -729,7 +731,7 @@ pub const MLP_INPUTS: usize = 3;
 /// previous drive, in V), each times its `input_scale`; a log-sigmoid hidden layer
 /// `h = 1/(1 + exp(−(W·x + b)))` and a linear output `u = w_out·h + b_out`, in V, clamped to the
 /// limits. The weights come from the host (trained there).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct MlpParams {
     /// Period, scales (output unit m, drive unit V) and limits.
