@@ -21,6 +21,9 @@
 //! β per volt of travel) keeps it from accumulating over a cycle.
 
 use crate::fixed::{mantissa, saturate_bits, Gain, ShiftedGain, ONE_VOLT, VOLT_FRAC};
+use plantlab_shared::params::limits::{
+    MAX_BOUC_WEN_ALPHA, MAX_BOUC_WEN_H_V, MAX_BOUC_WEN_RESTORING_PER_V, MAX_BOUC_WEN_SPAN_V,
+};
 use plantlab_shared::params::BoucWenParams;
 
 /// Largest voltage increment of one Euler sub-step, in V (β·0.5 V ≈ 0.005 for the seed set).
@@ -32,12 +35,18 @@ pub const H_FRAC: u32 = 23;
 /// Sub-step size in Q15.16.
 const SUBSTEP_Q16: i32 = ONE_VOLT / 2;
 
-/// Most sub-steps in one call: a full-stroke jump of 300 V. Drives with a wider span are refused
-/// at configuration, so no sub-step exceeds 0.5 V (plus rounding: 17 bits).
+/// Most sub-steps in one call: a full-stroke jump of [`MAX_BOUC_WEN_SPAN_V`]. Drives with a
+/// wider span are refused at configuration, so no sub-step exceeds 0.5 V (plus rounding: 17
+/// bits).
 pub const MAX_SUBSTEPS: i32 = 600;
 
-/// Largest drive span `u_max − u_min` the inverse accepts, in V.
-pub const MAX_SPAN_V: f32 = MAX_SUBSTEPS as f32 * MAX_SUBSTEP_V;
+// The limits shared's validation states are the ones these formats hold.
+const _: () = {
+    assert!(MAX_SUBSTEPS as f32 * MAX_SUBSTEP_V == MAX_BOUC_WEN_SPAN_V);
+    assert!(MAX_BOUC_WEN_H_V < (1u32 << (31 - H_FRAC)) as f32);
+    // β ± γ in Q0.32 per volt below 2^31.
+    assert!(MAX_BOUC_WEN_RESTORING_PER_V <= 0.5);
+};
 
 /// Why a parameter set does not fit the fixed-point formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,16 +85,16 @@ impl BoucWenInverseConfig {
         let per_volt_q32 = mantissa::<32>;
         let (beta, gamma) = (params.beta_per_v as f64, params.gamma_per_v as f64);
         let bound_v = params.h_bound_v();
-        let fits_bound = beta > gamma.abs() && bound_v.is_finite() && bound_v < 255.0;
+        let fits_bound = beta > gamma.abs() && bound_v.is_finite() && bound_v < MAX_BOUC_WEN_H_V;
         let (Some(c_same), Some(c_opposite), true) = (
             per_volt_q32(beta + gamma),
             per_volt_q32(beta - gamma),
-            fits_bound && beta + gamma.abs() < 0.5,
+            fits_bound && beta + gamma.abs() < MAX_BOUC_WEN_RESTORING_PER_V,
         ) else {
             return Err(BoucWenRangeError::Beta);
         };
         let alpha = Gain::new(params.alpha as f64 * (1 << (H_FRAC - VOLT_FRAC)) as f64)
-            .filter(|_| params.alpha < 2.0)
+            .filter(|_| params.alpha < MAX_BOUC_WEN_ALPHA)
             .ok_or(BoucWenRangeError::Alpha)?;
         let counts_to_q16 =
             ShiftedGain::new(sensor_lsb_m as f64 / gain_m_per_v as f64 * ONE_VOLT as f64)

@@ -21,18 +21,22 @@ pub const ONE_VOLT: i32 = 1 << VOLT_FRAC;
 /// Bits of a Q15.16 drive of a fixed-point law: limits within ±1024 V.
 pub const DRIVE_BITS: u32 = 27;
 
-/// Largest |drive limit| a fixed-point law accepts, in V.
-pub const MAX_DRIVE_V: f32 = 1023.0;
+// The drive limits shared's validation accepts fit the drive format.
+const _: () = assert!(
+    plantlab_shared::params::limits::MAX_FIXED_POINT_DRIVE_V * (ONE_VOLT as f32)
+        < (1u32 << (DRIVE_BITS - 1)) as f32
+);
 
 /// Q15.16 volts (27 bits) → DAC counts: below 2 counts per Q15.16 step, monotone, so a drive
 /// within the limits maps within the DAC limits.
 pub type VoltsToDac = Gain<30, DRIVE_BITS>;
 
-/// The mantissa `round(value·2^FRAC)` when it fits an `i32` (a coefficient with `FRAC`
-/// fractional bits).
+/// The mantissa `round(value·2^FRAC)` (a coefficient with `FRAC` fractional bits) when
+/// `|value| < 2^(31−FRAC)`; the rounding saturates at the `i32` range.
 pub fn mantissa<const FRAC: u32>(value: f64) -> Option<i32> {
     let scaled = value * (1u64 << FRAC) as f64;
-    (scaled.is_finite() && scaled.abs() < i32::MAX as f64).then(|| round_to_i64(scaled) as i32)
+    (scaled.is_finite() && scaled.abs() < 2_147_483_648.0)
+        .then(|| saturate_mantissa(round_to_i64(scaled)))
 }
 
 /// Saturate `x` to a signed `BITS`-bit range (one `ssat` on the Cortex-M4).
@@ -111,8 +115,9 @@ impl ShiftedGain {
             shift += 1;
             bound *= 2.0;
         }
-        // 2^(32−shift) = 2^31 / bound.
-        let mant = i32::try_from(round_to_i64(value * (2_147_483_648.0 / bound))).ok()?;
+        // 2^(32−shift) = 2^31 / bound; a value within half a unit below the bound rounds to the
+        // bound itself, whose mantissa saturates (an error of one unit in 2^31).
+        let mant = saturate_mantissa(round_to_i64(value * (2_147_483_648.0 / bound)));
         Some(Self {
             mant,
             shift,
@@ -148,6 +153,11 @@ fn round_to_i64(v: f64) -> i64 {
     } else {
         (v - 0.5) as i64
     }
+}
+
+/// A rounded mantissa narrowed to `±i32::MAX` (symmetric, so that its magnitude fits too).
+fn saturate_mantissa(x: i64) -> i32 {
+    x.clamp(-(i32::MAX as i64), i32::MAX as i64) as i32
 }
 
 /// Narrow with saturation.

@@ -8,15 +8,20 @@
 //! Fixed point: the error in sensor counts; `kp` and `ki·dt` as [`ShiftedGain`]s (any value, full
 //! precision; the error is clamped only where the product passes 8192 V); the integral
 //! in Q9.22 volts ([`INTEGRAL_FRAC`]: ±512 V, resolution 2.4·10⁻⁷ V), so that increments of a
-//! few 10⁻⁶ V per step still accumulate. Output spans above [`MAX_SPAN_V`] are refused.
+//! few 10⁻⁶ V per step still accumulate. The configuration's limits (gains per count, a span of
+//! at most [`MAX_PI_SPAN_V`]) are `plantlab_shared::params::limits`, checked there first.
 
-use crate::fixed::{ShiftedGain, VOLT_FRAC};
+use crate::fixed::{ShiftedGain, ONE_VOLT, VOLT_FRAC};
+use plantlab_shared::params::limits::MAX_PI_SPAN_V;
 
 /// Fractional bits of the integral (Q9.22 volts in an `i32`).
 pub const INTEGRAL_FRAC: u32 = 22;
 
-/// Largest output span `u_max − u_min` the law accepts, in V (the integral's Q9.22 range).
-pub const MAX_SPAN_V: f32 = 511.0;
+/// Largest output span in Q15.16 whose integral bound fits Q9.22.
+const MAX_SPAN_Q16: i64 = (i32::MAX >> (INTEGRAL_FRAC - VOLT_FRAC)) as i64;
+
+// The span shared's validation accepts, rounded to Q15.16 limits (one step more at most), fits.
+const _: () = assert!((MAX_PI_SPAN_V as i64 * ONE_VOLT as i64) < MAX_SPAN_Q16);
 
 /// Which PI setting does not fit the fixed-point formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,7 +30,7 @@ pub enum PiRangeError {
     Kp,
     /// `ki·dt·sensor_lsb` is not finite or reaches 256 V per count and step.
     Ki,
-    /// The output span exceeds [`MAX_SPAN_V`] or the limits are not ordered.
+    /// The output span does not fit the integral's Q9.22 bound, or the limits are not ordered.
     Span,
 }
 
@@ -62,8 +67,7 @@ impl PiConfig {
         )
         .ok_or(PiRangeError::Ki)?;
         let span = u_max as i64 - u_min as i64;
-        let max_span = (MAX_SPAN_V as i64) << VOLT_FRAC;
-        if span <= 0 || span > max_span {
+        if span <= 0 || span > MAX_SPAN_Q16 {
             return Err(PiRangeError::Span);
         }
         Ok(Self {
@@ -71,7 +75,7 @@ impl PiConfig {
             ki_dt,
             u_min,
             u_max,
-            // span ≤ 511 V: fits Q9.22.
+            // span < 512 V: fits Q9.22.
             i_limit: (span << (INTEGRAL_FRAC - VOLT_FRAC)) as i32,
         })
     }

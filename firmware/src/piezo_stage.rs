@@ -1,9 +1,9 @@
 //! XY piezo stage law (seed 1; X alone for a single-axis stage): per axis, Bouc–Wen inverse
 //! feedforward plus PI with anti-windup, all in fixed point; outputs in DAC counts.
 
-use crate::bouc_wen::{BoucWenInverse, BoucWenInverseConfig, BoucWenRangeError, MAX_SPAN_V};
+use crate::bouc_wen::{BoucWenInverse, BoucWenInverseConfig, BoucWenRangeError};
 use crate::controller::{Controller, StepFlags};
-use crate::fixed::{volts_to_q16, VoltsToDac, MAX_DRIVE_V, ONE_VOLT};
+use crate::fixed::{volts_to_q16, VoltsToDac, ONE_VOLT};
 use crate::pi::{Pi, PiConfig, PiRangeError};
 use plantlab_shared::params::{axis_field, PiezoStageParams};
 use plantlab_shared::{Channels, ErrorCode, ErrorReport};
@@ -43,7 +43,9 @@ fn bad(field: &'static str, value: f32) -> ErrorReport {
 
 impl PiezoStage {
     /// Build the law, or report the first parameter that is invalid or does not fit the
-    /// fixed-point formats (see [`crate::bouc_wen`], [`crate::pi`]).
+    /// fixed-point formats: [`PiezoStageParams::validate`] with the limits of
+    /// `plantlab_shared::params::limits`, which the formats hold (see [`crate::bouc_wen`],
+    /// [`crate::pi`]); a conversion that still failed would name its field too.
     pub fn new(p: &PiezoStageParams) -> Result<Self, ErrorReport> {
         p.validate().map_err(|e| bad(e.field, e.value))?;
         let q16_to_dac = VoltsToDac::new(1.0 / (p.dac_lsb_v as f64 * ONE_VOLT as f64))
@@ -51,12 +53,6 @@ impl PiezoStage {
         let mut axes = [None; AXES];
         for (i, (slot, a)) in axes.iter_mut().zip(p.axes.iter()).enumerate() {
             let field = |name| axis_field(i, name);
-            if a.u_min_v.abs() > MAX_DRIVE_V {
-                return Err(bad(field("u_min_v"), a.u_min_v));
-            }
-            if a.u_max_v.abs() > MAX_DRIVE_V {
-                return Err(bad(field("u_max_v"), a.u_max_v));
-            }
             let (u_min, u_max) = (volts_to_q16(a.u_min_v), volts_to_q16(a.u_max_v));
             let pi = PiConfig::new(
                 a.kp_v_per_m,
@@ -71,9 +67,6 @@ impl PiezoStage {
                 PiRangeError::Ki => bad(field("ki_v_per_m_s"), a.ki_v_per_m_s),
                 PiRangeError::Span => bad(field("u_max_v"), a.u_max_v),
             })?;
-            if p.feedforward && a.u_max_v - a.u_min_v > MAX_SPAN_V {
-                return Err(bad(field("u_max_v"), a.u_max_v));
-            }
             let bw = &a.bouc_wen;
             let bouc_wen = BoucWenInverseConfig::new(bw, a.gain_m_per_v, p.sensor_lsb_m).map_err(
                 |e| match e {

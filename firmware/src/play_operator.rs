@@ -15,12 +15,10 @@
 //! `|p|·2^-(shift+1)` output LSB a term.
 
 use crate::controller::{Controller, StepFlags};
-use crate::fixed::{saturate_i32, volts_to_q16, VoltsToDac, MAX_DRIVE_V, ONE_VOLT};
+use crate::fixed::{saturate_i32, volts_to_q16, VoltsToDac, ONE_VOLT};
 use crate::pi::{Pi, PiConfig, PiRangeError};
 use crate::pid::bad_config;
-use plantlab_shared::params::{
-    PrandtlIshlinskiiModel, PrandtlIshlinskiiParams, MAX_PLAY_OPERATORS,
-};
+use plantlab_shared::params::{PlayOperatorsSi, PrandtlIshlinskiiParams, MAX_PLAY_OPERATORS};
 use plantlab_shared::{Channels, ErrorCode, ErrorReport};
 
 /// Immutable operators of a Prandtl–Ishlinskii model in fixed point.
@@ -47,62 +45,12 @@ pub struct PlayState {
     p: [i32; MAX_PLAY_OPERATORS],
 }
 
-/// Thresholds, weights and count of a model in SI units (V, m/V) or of its inverse (m, V/m).
-/// `f32`, as the MCU's FPU computes them (hardware single precision keeps the configuration
-/// code small; 24-bit weights are well inside the fixed-point error budget).
-pub type SiOperators = ([f32; MAX_PLAY_OPERATORS], [f32; MAX_PLAY_OPERATORS], usize);
-
-/// The model's thresholds and weights (validated model).
-pub fn si_model(model: &PrandtlIshlinskiiModel) -> SiOperators {
-    let mut r = [0.0; MAX_PLAY_OPERATORS];
-    let mut w = [0.0; MAX_PLAY_OPERATORS];
-    let len = model.thresholds_v.len().min(model.weights_m_per_v.len());
-    for (i, (&ri, &wi)) in model
-        .thresholds_v
-        .iter()
-        .zip(model.weights_m_per_v.iter())
-        .enumerate()
-    {
-        if let (Some(rs), Some(ws)) = (r.get_mut(i), w.get_mut(i)) {
-            (*rs, *ws) = (ri, wi);
-        }
-    }
-    (r, w, len)
-}
-
-/// Kuhnen's analytical inverse of `(r, w, len)` (validated: `r_0 = 0`, partial sums > 0).
-pub fn si_inverse((r, w, len): &SiOperators) -> SiOperators {
-    let mut r_inv = [0.0; MAX_PLAY_OPERATORS];
-    let mut w_inv = [0.0; MAX_PLAY_OPERATORS];
-    let mut sum_prev = 0.0;
-    for i in 0..*len {
-        let (ri, wi) = (
-            r.get(i).copied().unwrap_or(0.0),
-            w.get(i).copied().unwrap_or(0.0),
-        );
-        let shifted: f32 = (0..=i)
-            .map(|j| w.get(j).copied().unwrap_or(0.0) * (ri - r.get(j).copied().unwrap_or(0.0)))
-            .sum();
-        let sum = sum_prev + wi;
-        if let (Some(rs), Some(ws)) = (r_inv.get_mut(i), w_inv.get_mut(i)) {
-            *rs = shifted;
-            *ws = if i == 0 {
-                1.0 / wi
-            } else {
-                -wi / (sum * sum_prev)
-            };
-        }
-        sum_prev = sum;
-    }
-    (r_inv, w_inv, *len)
-}
-
 impl PlayOperators {
     /// Fixed-point operators from SI ones: `input_lsb` one input LSB and `output_lsb` one output
     /// LSB, in the SI units of the thresholds and of the weights × thresholds. The shared shift
     /// gives the largest weight 26 significant bits. `None` when a threshold or weight is out of
     /// range.
-    pub fn new((r, w, len): &SiOperators, input_lsb: f32, output_lsb: f32) -> Option<Self> {
+    pub fn new((r, w, len): &PlayOperatorsSi, input_lsb: f32, output_lsb: f32) -> Option<Self> {
         let len = (*len).min(MAX_PLAY_OPERATORS);
         let scaled = |i: usize| w.get(i).map(|w| w * input_lsb / output_lsb);
         let largest = (0..len)
@@ -174,7 +122,7 @@ impl PrandtlIshlinskii {
         p.validate().map_err(bad_config)?;
         let io = &p.io;
         let inverse = PlayOperators::new(
-            &si_inverse(&si_model(&p.model)),
+            &p.model.inverse_operators(),
             io.sensor_lsb,
             1.0 / ONE_VOLT as f32,
         )
@@ -184,12 +132,6 @@ impl PrandtlIshlinskii {
         ))?;
         let q16_to_dac = VoltsToDac::new(1.0 / (io.dac_lsb as f64 * ONE_VOLT as f64))
             .ok_or(bad("io.dac_lsb", io.dac_lsb))?;
-        if io.u_min.abs() > MAX_DRIVE_V {
-            return Err(bad("io.u_min", io.u_min));
-        }
-        if io.u_max.abs() > MAX_DRIVE_V {
-            return Err(bad("io.u_max", io.u_max));
-        }
         let (u_min, u_max) = (volts_to_q16(io.u_min), volts_to_q16(io.u_max));
         let pi = PiConfig::new(
             p.kp_v_per_m,
@@ -248,7 +190,7 @@ impl Controller for PrandtlIshlinskii {
 pub(crate) mod tests {
     use super::*;
     use crate::fixed::q16_to_volts;
-    use plantlab_shared::params::LoopIo;
+    use plantlab_shared::params::{LoopIo, PrandtlIshlinskiiModel};
     use proptest::prelude::*;
     use std::vec::Vec;
 
@@ -378,8 +320,7 @@ pub(crate) mod tests {
     /// counts (½ count each, times |w'_i|), the weights' f32 rounding and ½ Q15.16 LSB.
     #[test]
     fn fixed_point_inverse_tracks_f64_inverse() {
-        let fixed =
-            PlayOperators::new(&si_inverse(&si_model(&model())), 1e-7, 1.0 / 65_536.0).unwrap();
+        let fixed = PlayOperators::new(&model().inverse_operators(), 1e-7, 1.0 / 65_536.0).unwrap();
         let inv64 = inverse64(&model64());
         // Threshold rounding, the sum's rounding, and 2^-24 relative on each weight (f32
         // configuration) over inputs of up to 5 500 counts.
@@ -401,8 +342,9 @@ pub(crate) mod tests {
 
     #[test]
     fn fixed_point_model_after_its_inverse_returns_the_target() {
-        let ops = si_model(&model());
-        let inverse = PlayOperators::new(&si_inverse(&ops), 1e-7, 1.0 / 65_536.0).unwrap();
+        let ops = model().operators();
+        let inverse =
+            PlayOperators::new(&model().inverse_operators(), 1e-7, 1.0 / 65_536.0).unwrap();
         let forward = PlayOperators::new(&ops, 1.0 / 65_536.0, 1e-7).unwrap();
         let (mut si, mut sf) = (PlayState::default(), PlayState::default());
         let mut worst = 0;
@@ -416,8 +358,8 @@ pub(crate) mod tests {
 
     #[test]
     fn saturates_instead_of_wrapping() {
-        let ops = si_model(&model());
-        let inverse = PlayOperators::new(&si_inverse(&ops), 1e-7, 1.0 / 65_536.0).unwrap();
+        let inverse =
+            PlayOperators::new(&model().inverse_operators(), 1e-7, 1.0 / 65_536.0).unwrap();
         let mut s = PlayState::default();
         assert_eq!(inverse.output(&mut s, i32::MAX), i32::MAX);
         assert_eq!(inverse.output(&mut s, i32::MIN), i32::MIN);

@@ -6,9 +6,10 @@ use crate::link::Link;
 use crate::plant::Plant;
 use crate::qemu::{self, Qemu, QemuOptions};
 use crate::runner::{run_lockstep_paced, Pacing, RunOptions, RunStats, Sample};
+#[cfg(feature = "in-process")]
+use crate::transport::InProcess;
 use crate::transport::{
-    Corrupting, FaultLog, FaultRates, InProcess, LinkError, SerialTransport, TcpTransport,
-    Transport,
+    Corrupting, FaultLog, FaultRates, LinkError, SerialTransport, TcpTransport, Transport,
 };
 use plantlab_shared::{Configure, ControllerConfig, Hello, LinkConfig};
 use std::path::PathBuf;
@@ -18,7 +19,7 @@ use std::time::Duration;
 /// Where the firmware runs.
 #[derive(Debug, Clone, PartialEq)]
 pub enum FirmwareChoice {
-    /// The firmware library linked into this process.
+    /// The firmware library linked into this process (plantlab-hil feature `in-process`).
     InProcess,
     /// The MCU binary under QEMU mps2-an386, started by us; `elf` overrides the built image.
     Qemu {
@@ -122,7 +123,15 @@ impl Session {
     ) -> Result<Self, LinkError> {
         let mut qemu_process = None;
         let transport: Box<dyn Transport> = match choice {
+            #[cfg(feature = "in-process")]
             FirmwareChoice::InProcess => Box::new(InProcess::new()),
+            #[cfg(not(feature = "in-process"))]
+            FirmwareChoice::InProcess => {
+                return Err(LinkError::Firmware(
+                    "this build has no in-process firmware (plantlab-hil feature `in-process`)"
+                        .into(),
+                ))
+            }
             FirmwareChoice::Qemu { elf } => {
                 let elf = match elf {
                     Some(e) => e.clone(),

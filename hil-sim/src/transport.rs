@@ -1,6 +1,8 @@
 //! Byte transports between the plant simulator and the firmware: in-process (the firmware
-//! library linked in), TCP (QEMU's serial chardev) and a serial port (a real board or a pty).
+//! library linked in, feature `in-process`), TCP (QEMU's serial chardev) and a serial port (a
+//! real board or a pty).
 
+#[cfg(feature = "in-process")]
 use plantlab_firmware::app::{App, CycleCounter};
 use std::io::{ErrorKind, Read, Write};
 use std::net::TcpStream;
@@ -96,12 +98,14 @@ pub trait Transport {
     fn describe(&self) -> String;
 }
 
+#[cfg(feature = "in-process")]
 /// Cycle counter of the in-process firmware: host nanoseconds (wrapping `u32`).
 #[derive(Debug, Clone, Copy)]
 pub struct HostClock {
     origin: Instant,
 }
 
+#[cfg(feature = "in-process")]
 impl Default for HostClock {
     fn default() -> Self {
         Self {
@@ -110,6 +114,7 @@ impl Default for HostClock {
     }
 }
 
+#[cfg(feature = "in-process")]
 impl CycleCounter for HostClock {
     fn now(&mut self) -> u32 {
         self.origin.elapsed().as_nanos() as u32
@@ -124,6 +129,7 @@ impl CycleCounter for HostClock {
     }
 }
 
+#[cfg(feature = "in-process")]
 /// The firmware library running in this process: every byte sent is handled at once and the
 /// answers are ready for the next `recv`.
 pub struct InProcess {
@@ -133,15 +139,18 @@ pub struct InProcess {
     origin: Instant,
 }
 
+#[cfg(feature = "in-process")]
 /// Build name of the in-process firmware.
 pub const INPROC_BUILD: &str = concat!("plantlab-fw-inproc ", env!("CARGO_PKG_VERSION"));
 
+#[cfg(feature = "in-process")]
 impl Default for InProcess {
     fn default() -> Self {
         Self::new()
     }
 }
 
+#[cfg(feature = "in-process")]
 impl InProcess {
     /// A freshly booted in-process firmware (its Hello is already waiting).
     pub fn new() -> Self {
@@ -162,6 +171,7 @@ impl InProcess {
     }
 }
 
+#[cfg(feature = "in-process")]
 impl Transport for InProcess {
     fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
         if self.read_pos == self.pending.len() {

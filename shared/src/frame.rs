@@ -16,8 +16,8 @@
 //! gives, as on a real board: compact frames and a bit-exact fixed-point path.
 
 use crate::params::{
-    CascadeParams, FuzzyPidParams, MlpParams, PidParams, PiezoStageParams, PrandtlIshlinskiiParams,
-    SlidingModeParams, TaskSpaceParams,
+    CascadeParams, FuzzyPidParams, InvalidParam, MlpParams, PidParams, PiezoStageParams,
+    PrandtlIshlinskiiParams, SlidingModeParams, TaskSpaceParams,
 };
 use postcard::experimental::max_size::MaxSize;
 use postcard_schema::Schema;
@@ -285,6 +285,24 @@ pub enum ControllerConfig {
     TaskSpace(TaskSpaceParams),
     /// MLP inverse-model feedforward (seed 5), see [`MlpParams`].
     Mlp(MlpParams),
+}
+
+impl ControllerConfig {
+    /// Check the law's parameters with the firmware's own limits (each law's `validate`, which
+    /// the firmware runs on receipt): the first offending field, by its path within the law.
+    pub fn validate(&self) -> Result<(), InvalidParam> {
+        match self {
+            ControllerConfig::Off => Ok(()),
+            ControllerConfig::PiezoStage(p) => p.validate(),
+            ControllerConfig::Pid(p) => p.validate(),
+            ControllerConfig::FuzzyPid(p) => p.validate(),
+            ControllerConfig::SlidingMode(p) => p.validate(),
+            ControllerConfig::PrandtlIshlinskii(p) => p.validate(),
+            ControllerConfig::Cascade(p) => p.validate(),
+            ControllerConfig::TaskSpace(p) => p.validate(),
+            ControllerConfig::Mlp(p) => p.validate(),
+        }
+    }
 }
 
 /// Select and parameterise the firmware's control law.

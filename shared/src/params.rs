@@ -5,7 +5,14 @@ use postcard_schema::Schema;
 use serde::{Deserialize, Serialize};
 
 mod laws;
+pub mod limits;
 pub use laws::*;
+
+use laws::{check, check_fixed_point_drive, check_fixed_point_pi};
+use limits::{
+    MAX_BOUC_WEN_ALPHA, MAX_BOUC_WEN_H_V, MAX_BOUC_WEN_RESTORING_PER_V, MAX_BOUC_WEN_SPAN_V,
+    MAX_BOUC_WEN_V_PER_COUNT,
+};
 
 /// Rate-independent Bouc–Wen hysteresis (n = 1) of a piezo stack, written in volts:
 /// `h' = α·u' − β·|u'|·h − γ·u'·|h|`, where `h` is the hysteretic voltage and the stack
@@ -139,34 +146,31 @@ impl PiezoStageParams {
     }
 
     /// Check every field: finite, positive where it must be, limits ordered, and the fixed-point
-    /// ranges of the firmware respected. Returns the first offending field.
+    /// ranges of the firmware respected ([`limits`]). Returns the first offending field.
     pub fn validate(&self) -> Result<(), InvalidParam> {
-        let check = |ok: bool, field: &'static str, value: f32| {
-            if ok && value.is_finite() {
-                Ok(())
-            } else {
-                Err(InvalidParam { field, value })
-            }
-        };
         check(self.dt_s > 0.0 && self.dt_s <= 1.0, "dt_s", self.dt_s)?;
         check(
             self.sensor_lsb_m > 0.0 && self.sensor_lsb_m <= 1e-3,
             "sensor_lsb_m",
             self.sensor_lsb_m,
         )?;
-        check(
-            self.dac_lsb_v > 0.0 && self.dac_lsb_v <= 1.0,
-            "dac_lsb_v",
-            self.dac_lsb_v,
-        )?;
+        check(self.dac_lsb_v <= 1.0, "dac_lsb_v", self.dac_lsb_v)?;
         for (i, a) in self.axes.iter().enumerate() {
             let name = |field: &'static str| -> &'static str { axis_field(i, field) };
-            check(a.kp_v_per_m >= 0.0, name("kp_v_per_m"), a.kp_v_per_m)?;
-            check(a.ki_v_per_m_s >= 0.0, name("ki_v_per_m_s"), a.ki_v_per_m_s)?;
-            // The firmware keeps voltages in Q15.16: |u| < 32768 V.
-            check(a.u_min_v.abs() < 30_000.0, name("u_min_v"), a.u_min_v)?;
+            check_fixed_point_pi(
+                (a.kp_v_per_m, name("kp_v_per_m")),
+                (a.ki_v_per_m_s, name("ki_v_per_m_s")),
+                self.dt_s,
+                self.sensor_lsb_m,
+            )?;
+            check_fixed_point_drive(
+                (a.u_min_v, name("u_min_v")),
+                (a.u_max_v, name("u_max_v")),
+                (self.dac_lsb_v, "dac_lsb_v"),
+            )?;
+            // The inverse integrates a drive step in sub-steps: a wider span is refused.
             check(
-                a.u_max_v > a.u_min_v && a.u_max_v.abs() < 30_000.0,
+                !self.feedforward || a.u_max_v - a.u_min_v <= MAX_BOUC_WEN_SPAN_V,
                 name("u_max_v"),
                 a.u_max_v,
             )?;
@@ -175,23 +179,28 @@ impl PiezoStageParams {
                 name("u_safe_v"),
                 a.u_safe_v,
             )?;
-            check(a.gain_m_per_v > 0.0, name("gain_m_per_v"), a.gain_m_per_v)?;
+            check(
+                a.gain_m_per_v > 0.0
+                    && f64::from(self.sensor_lsb_m) / f64::from(a.gain_m_per_v)
+                        < MAX_BOUC_WEN_V_PER_COUNT,
+                name("gain_m_per_v"),
+                a.gain_m_per_v,
+            )?;
             let bw = &a.bouc_wen;
             check(
-                bw.alpha >= 0.0 && bw.alpha < 2.0,
+                bw.alpha >= 0.0 && bw.alpha < MAX_BOUC_WEN_ALPHA,
                 name("bouc_wen.alpha"),
                 bw.alpha,
             )?;
             check(
-                bw.beta_per_v > bw.gamma_per_v.abs() && bw.beta_per_v < 2.0,
+                bw.beta_per_v > bw.gamma_per_v.abs()
+                    && f64::from(bw.beta_per_v) + f64::from(bw.gamma_per_v.abs())
+                        < MAX_BOUC_WEN_RESTORING_PER_V
+                    && bw.h_bound_v() < MAX_BOUC_WEN_H_V,
                 name("bouc_wen.beta_per_v"),
                 bw.beta_per_v,
             )?;
-            check(
-                bw.gamma_per_v.abs() < 2.0,
-                name("bouc_wen.gamma_per_v"),
-                bw.gamma_per_v,
-            )?;
+            check(true, name("bouc_wen.gamma_per_v"), bw.gamma_per_v)?;
         }
         Ok(())
     }

@@ -6,6 +6,11 @@
 //! Actuate frame; their measured quantity may be anything (metres, degrees, radians), called
 //! "the output unit" below, and their drive anything (volts, percent of stroke), "the drive unit".
 
+use super::limits::{
+    MAX_DRIVE_COUNTS, MAX_FIXED_POINT_DRIVE_V, MAX_PI_KI_DT_V_PER_COUNT, MAX_PI_KP_V_PER_COUNT,
+    MAX_PI_SPAN_V, MAX_PLAY_INVERSE_THRESHOLD_COUNTS, MAX_PLAY_INVERSE_V_PER_COUNT,
+    MIN_FIXED_POINT_DAC_LSB_V, MIN_FIXED_POINT_SPAN_V,
+};
 use super::InvalidParam;
 use postcard::experimental::max_size::MaxSize;
 use postcard_schema::Schema;
@@ -17,12 +22,54 @@ pub const MAX_PLAY_OPERATORS: usize = 12;
 /// Check one field: `ok` and a finite `value`, or the field's name and value. Not inlined:
 /// configuration is no hot path, and the MCU flash is small.
 #[inline(never)]
-fn check(ok: bool, field: &'static str, value: f32) -> Result<(), InvalidParam> {
+pub(crate) fn check(ok: bool, field: &'static str, value: f32) -> Result<(), InvalidParam> {
     if ok && value.is_finite() {
         Ok(())
     } else {
         Err(InvalidParam { field, value })
     }
+}
+
+/// The drive limits of a fixed-point law: within [`MAX_FIXED_POINT_DRIVE_V`], their span from
+/// [`MIN_FIXED_POINT_SPAN_V`] to [`MAX_PI_SPAN_V`] (reported as the upper limit), and a DAC count
+/// of more than [`MIN_FIXED_POINT_DAC_LSB_V`]. Fields are `(value, path)`.
+pub(crate) fn check_fixed_point_drive(
+    (u_min, u_min_field): (f32, &'static str),
+    (u_max, u_max_field): (f32, &'static str),
+    (dac_lsb, dac_lsb_field): (f32, &'static str),
+) -> Result<(), InvalidParam> {
+    check(dac_lsb > MIN_FIXED_POINT_DAC_LSB_V, dac_lsb_field, dac_lsb)?;
+    check(u_min.abs() <= MAX_FIXED_POINT_DRIVE_V, u_min_field, u_min)?;
+    let span = f64::from(u_max) - f64::from(u_min);
+    check(
+        u_max.abs() <= MAX_FIXED_POINT_DRIVE_V
+            && span >= f64::from(MIN_FIXED_POINT_SPAN_V)
+            && span <= f64::from(MAX_PI_SPAN_V),
+        u_max_field,
+        u_max,
+    )
+}
+
+/// The gains of a fixed-point PI per sensor count: `kp·sensor_lsb` below
+/// [`MAX_PI_KP_V_PER_COUNT`] and `ki·dt·sensor_lsb` below [`MAX_PI_KI_DT_V_PER_COUNT`], both not
+/// negative. Fields are `(value, path)`.
+pub(crate) fn check_fixed_point_pi(
+    (kp, kp_field): (f32, &'static str),
+    (ki, ki_field): (f32, &'static str),
+    dt_s: f32,
+    sensor_lsb: f32,
+) -> Result<(), InvalidParam> {
+    let lsb = f64::from(sensor_lsb);
+    check(
+        kp >= 0.0 && f64::from(kp) * lsb < MAX_PI_KP_V_PER_COUNT,
+        kp_field,
+        kp,
+    )?;
+    check(
+        ki >= 0.0 && f64::from(ki) * f64::from(dt_s) * lsb < MAX_PI_KI_DT_V_PER_COUNT,
+        ki_field,
+        ki,
+    )
 }
 
 /// Check that `value` is finite and not negative.
@@ -76,7 +123,7 @@ impl LoopIo {
         check(self.sensor_lsb > 0.0, "io.sensor_lsb", self.sensor_lsb)?;
         check(self.dac_lsb > 0.0, "io.dac_lsb", self.dac_lsb)?;
         // Drive limits in DAC counts must fit an i32 (the Actuate channel).
-        let counts = |v: f32| (v / self.dac_lsb).abs() < 2.0e9;
+        let counts = |v: f32| (v / self.dac_lsb).abs() < MAX_DRIVE_COUNTS;
         check(counts(self.u_min), "io.u_min", self.u_min)?;
         check(
             self.u_max > self.u_min && counts(self.u_max),
@@ -270,9 +317,59 @@ pub struct PrandtlIshlinskiiModel {
     pub weights_m_per_v: heapless::Vec<f32, MAX_PLAY_OPERATORS>,
 }
 
+/// Thresholds, weights and count of a Prandtl–Ishlinskii model in SI units (V, m/V) or of its
+/// inverse (m, V/m), in `f32` as the MCU's FPU computes them.
+pub type PlayOperatorsSi = ([f32; MAX_PLAY_OPERATORS], [f32; MAX_PLAY_OPERATORS], usize);
+
 impl PrandtlIshlinskiiModel {
+    /// The model's thresholds and weights.
+    pub fn operators(&self) -> PlayOperatorsSi {
+        let mut r = [0.0; MAX_PLAY_OPERATORS];
+        let mut w = [0.0; MAX_PLAY_OPERATORS];
+        let len = self.thresholds_v.len().min(self.weights_m_per_v.len());
+        for ((rs, ws), (&ri, &wi)) in r
+            .iter_mut()
+            .zip(w.iter_mut())
+            .zip(self.thresholds_v.iter().zip(self.weights_m_per_v.iter()))
+        {
+            (*rs, *ws) = (ri, wi);
+        }
+        (r, w, len)
+    }
+
+    /// Kuhnen's analytical inverse (of a validated model: `r_0 = 0`, partial sums > 0), again a
+    /// Prandtl–Ishlinskii model, displacement → voltage: thresholds `r'_i = Σ_{j≤i} w_j·(r_i −
+    /// r_j)` in m and weights `w'_0 = 1/w_0`, `w'_i = −w_i/(S_i·S_{i−1})` in V/m, with the partial
+    /// sums `S_i = w_0 + … + w_i`.
+    pub fn inverse_operators(&self) -> PlayOperatorsSi {
+        let (r, w, len) = self.operators();
+        let mut r_inv = [0.0; MAX_PLAY_OPERATORS];
+        let mut w_inv = [0.0; MAX_PLAY_OPERATORS];
+        let mut sum_prev = 0.0;
+        for i in 0..len {
+            let (ri, wi) = (
+                r.get(i).copied().unwrap_or(0.0),
+                w.get(i).copied().unwrap_or(0.0),
+            );
+            let shifted: f32 = (0..=i)
+                .map(|j| w.get(j).copied().unwrap_or(0.0) * (ri - r.get(j).copied().unwrap_or(0.0)))
+                .sum();
+            let sum = sum_prev + wi;
+            if let (Some(rs), Some(ws)) = (r_inv.get_mut(i), w_inv.get_mut(i)) {
+                *rs = shifted;
+                *ws = if i == 0 {
+                    1.0 / wi
+                } else {
+                    -wi / (sum * sum_prev)
+                };
+            }
+            sum_prev = sum;
+        }
+        (r_inv, w_inv, len)
+    }
+
     /// Check the model: as many weights as thresholds (at least one), `r_0 = 0`, thresholds
-    /// ascending below 30 000 V, partial weight sums positive.
+    /// ascending up to [`MAX_FIXED_POINT_DRIVE_V`], partial weight sums positive.
     pub fn validate(&self) -> Result<(), InvalidParam> {
         let n = self.thresholds_v.len();
         check(
@@ -289,7 +386,11 @@ impl PrandtlIshlinskiiModel {
             .enumerate()
         {
             let ordered = if i == 0 { r == 0.0 } else { r > previous };
-            check(ordered && r < 30_000.0, "model.thresholds_v", r)?;
+            check(
+                ordered && r <= MAX_FIXED_POINT_DRIVE_V,
+                "model.thresholds_v",
+                r,
+            )?;
             sum += w;
             check(sum > 0.0 && w.is_finite(), "model.weights_m_per_v", w)?;
             previous = r;
@@ -303,7 +404,8 @@ impl PrandtlIshlinskiiModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 #[serde(deny_unknown_fields)]
 pub struct PrandtlIshlinskiiParams {
-    /// Period, scales (output unit m, drive unit V) and limits (|u| < 30 000 V).
+    /// Period, scales (output unit m, drive unit V) and limits (within the fixed-point ones of
+    /// [`crate::params::limits`]).
     pub io: LoopIo,
     /// Proportional gain, V/m.
     pub kp_v_per_m: f32,
@@ -314,14 +416,36 @@ pub struct PrandtlIshlinskiiParams {
 }
 
 impl PrandtlIshlinskiiParams {
-    /// Check every field; the first offending one is reported.
+    /// Check every field, with the limits of the firmware's fixed point
+    /// ([`crate::params::limits`]); the first offending one is reported.
     pub fn validate(&self) -> Result<(), InvalidParam> {
-        self.io.validate()?;
-        check(self.io.u_min.abs() < 30_000.0, "io.u_min", self.io.u_min)?;
-        check(self.io.u_max.abs() < 30_000.0, "io.u_max", self.io.u_max)?;
-        non_negative("kp_v_per_m", self.kp_v_per_m)?;
-        non_negative("ki_v_per_m_s", self.ki_v_per_m_s)?;
-        self.model.validate()
+        let io = &self.io;
+        io.validate()?;
+        check_fixed_point_drive(
+            (io.u_min, "io.u_min"),
+            (io.u_max, "io.u_max"),
+            (io.dac_lsb, "io.dac_lsb"),
+        )?;
+        check_fixed_point_pi(
+            (self.kp_v_per_m, "kp_v_per_m"),
+            (self.ki_v_per_m_s, "ki_v_per_m_s"),
+            io.dt_s,
+            io.sensor_lsb,
+        )?;
+        self.model.validate()?;
+        // The inverse, in sensor counts in and Q15.16 volts out, as the firmware builds it.
+        let (r_inv, w_inv, len) = self.model.inverse_operators();
+        let first = self.model.weights_m_per_v.first().copied().unwrap_or(0.0);
+        for (&r, &w) in r_inv.iter().zip(&w_inv).take(len) {
+            let threshold = r / io.sensor_lsb;
+            check(
+                (w * io.sensor_lsb).abs() < MAX_PLAY_INVERSE_V_PER_COUNT
+                    && (0.0..MAX_PLAY_INVERSE_THRESHOLD_COUNTS).contains(&threshold),
+                "model.weights_m_per_v",
+                first,
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -423,7 +547,7 @@ impl CascadeParams {
                 m.slope_g_per_us,
             )?;
             check(m.offset_g.is_finite(), "output.offset_g", m.offset_g)?;
-            let counts = |v: f32| (v / self.io.dac_lsb).abs() < 2.0e9;
+            let counts = |v: f32| (v / self.io.dac_lsb).abs() < MAX_DRIVE_COUNTS;
             check(counts(m.pwm_min_us), "output.pwm_min_us", m.pwm_min_us)?;
             check(
                 m.pwm_max_us > m.pwm_min_us && counts(m.pwm_max_us),
@@ -675,7 +799,8 @@ impl TaskSpaceParams {
             self.torque_lsb_nm,
         )?;
         check(
-            self.torque_limit_nm > 0.0 && self.torque_limit_nm / self.torque_lsb_nm < 2.0e9,
+            self.torque_limit_nm > 0.0
+                && self.torque_limit_nm / self.torque_lsb_nm < MAX_DRIVE_COUNTS,
             "torque_limit_nm",
             self.torque_limit_nm,
         )?;
