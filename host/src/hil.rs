@@ -49,6 +49,15 @@ pub enum HilInputError {
         /// What is wrong.
         message: String,
     },
+    /// The controller file parses, but a parameter is outside what the firmware accepts
+    /// (`ControllerConfig::validate`, the firmware's own check), found before any link opens.
+    #[error("{path}: controller {error}")]
+    ControllerParameter {
+        /// The file.
+        path: String,
+        /// The parameter's path within the law and its value.
+        error: plantlab_shared::params::InvalidParam,
+    },
     /// A file that cannot be read.
     #[error("cannot read {path}: {error}")]
     Read {
@@ -279,25 +288,30 @@ pub fn load_plant(arg: &str) -> Result<PlantSpec, HilInputError> {
     }
 }
 
-/// A controller TOML file (see the module docs).
+/// A controller TOML file (see the module docs), its parameters checked as the firmware checks
+/// them.
 pub fn load_controller(path: &Path) -> Result<ControllerConfig, HilInputError> {
     let shown = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|error| HilInputError::Read {
         path: shown.clone(),
         error,
     })?;
-    toml::from_str(&text).map_err(|e| {
+    let controller: ControllerConfig = toml::from_str(&text).map_err(|e| {
         let (line, column) = e
             .span()
             .map(|s| line_column(&text, s.start))
             .unwrap_or((1, 1));
         HilInputError::Controller {
-            path: shown,
+            path: shown.clone(),
             line,
             column,
             message: e.message().to_string(),
         }
-    })
+    })?;
+    controller
+        .validate()
+        .map_err(|error| HilInputError::ControllerParameter { path: shown, error })?;
+    Ok(controller)
 }
 
 /// Settings of one run.

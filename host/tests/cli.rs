@@ -139,7 +139,17 @@ fn hil_bad_input_is_named_with_exit_code_2_and_writes_nothing() {
         std::env::temp_dir().join(format!("plantlab-ctl-{}.toml", std::process::id()));
     std::fs::write(&bad_controller, "[PiezoStage]\ndt_s = \"fast\"\n").unwrap();
     let controller = project("hil-sim/controllers/piezo_stage_ff_pi.toml");
-    let cases: [(&[&str], &str); 6] = [
+    // A drive limit the firmware refuses (above its 1023 V): refused with its path before the
+    // link opens, so the missing serial port is never reached.
+    let over_drive =
+        std::env::temp_dir().join(format!("plantlab-ctl-drive-{}.toml", std::process::id()));
+    let text = std::fs::read_to_string(&controller).unwrap();
+    std::fs::write(
+        &over_drive,
+        text.replacen("u_max_v = 150.0", "u_max_v = 2000.0", 1),
+    )
+    .unwrap();
+    let cases: [(&[&str], &str); 7] = [
         (
             &["--plant", "piezo_actuator"],
             "plant `piezo_actuator` has 1 output(s)",
@@ -166,6 +176,17 @@ fn hil_bad_input_is_named_with_exit_code_2_and_writes_nothing() {
             ],
             ":2:",
         ),
+        (
+            &[
+                "--plant",
+                "piezo_stage",
+                "--firmware",
+                "/dev/plantlab-no-such-port",
+                "--controller",
+                over_drive.to_str().unwrap(),
+            ],
+            "controller parameter `axes[0].u_max_v` = 2000 is out of range",
+        ),
     ];
     for (args, says) in cases {
         let mut all = vec!["hil", "--duration", "0.01", "--out", out.to_str().unwrap()];
@@ -179,6 +200,7 @@ fn hil_bad_input_is_named_with_exit_code_2_and_writes_nothing() {
         assert!(!out.exists(), "nothing written for {args:?}");
     }
     let _ = std::fs::remove_file(bad_controller);
+    let _ = std::fs::remove_file(over_drive);
 }
 
 #[test]

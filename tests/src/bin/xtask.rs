@@ -3,8 +3,8 @@
 //! 1. the Rust target `thumbv7em-none-eabihf` (rustup), and `qemu-system-arm` (apt-get, when
 //!    running as root; otherwise it says what to run);
 //! 2. `cargo fmt --check`, clippy with `-D warnings` on the host and on the MCU target;
-//! 3. the MCU binaries in release (QEMU and the NUCLEO-F446RE board), and the firmware's host
-//!    builds printing their settings;
+//! 3. the MCU binaries in release (QEMU and the NUCLEO-F446RE board), the simulator without its
+//!    in-process firmware, and the firmware's host builds printing their settings;
 //! 4. `cargo test --workspace -- --include-ignored` (QEMU end-to-end tests included).
 
 use anyhow::{bail, Context, Result};
@@ -122,7 +122,7 @@ fn run_cargo(args: &[&str]) -> Result<()> {
 
 fn test() -> Result<()> {
     setup()?;
-    let steps: [&[&str]; 9] = [
+    let steps: [&[&str]; 10] = [
         &["fmt", "--all", "--check"],
         &[
             "clippy",
@@ -171,6 +171,8 @@ fn test() -> Result<()> {
             "--target",
             MCU_TARGET,
         ],
+        // The simulator without the in-process firmware (TCP and serial transports only).
+        &["build", "-p", "plantlab-hil", "--no-default-features"],
         // The firmware's host build prints its settings schema.
         &[
             "run",
