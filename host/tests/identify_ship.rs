@@ -39,7 +39,7 @@ fn experiments(tests: &[usize]) -> Vec<Experiment> {
 }
 
 #[test]
-fn ga_beats_least_squares_on_the_seed_split() {
+fn ga_refining_least_squares_beats_it_on_the_seed_split() {
     let train = experiments(&ship::TRAINING);
     let val = experiments(&ship::VALIDATION);
     let ga = Ga {
@@ -50,7 +50,7 @@ fn ga_beats_least_squares_on_the_seed_split() {
     };
     let search = ship::ShipSearch {
         ga,
-        spread: 0.2,
+        start: ship::GaStart::AroundLeastSquares { spread: 0.2 },
         smoothing: 5,
     };
     let fit = ship::identify(&train, &val, DT, &search, &ProgressBar::hidden()).unwrap();

@@ -7,7 +7,7 @@ use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions};
 
 #[test]
 #[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (cargo xtask test)"]
-fn qemu_short_ship_study_keeps_the_seeds_results() {
+fn qemu_short_ship_study_keeps_the_in_process_results() {
     let opts = StudyOptions::short(
         FirmwareChoice::Qemu { elf: None },
         std::env::temp_dir().join(format!("plantlab-qemu-ship-{}", std::process::id())),
@@ -20,16 +20,16 @@ fn qemu_short_ship_study_keeps_the_seeds_results() {
         ship_interceptor::run_study,
     )
     .unwrap();
-    for &(test, ga, ls) in &r.validation {
-        assert!(ga < ls, "validation test {test}: GA {ga} vs LS {ls}");
-    }
-    let at3 = &r.trim[0];
-    assert!(at3.smc.error_pct < at3.pid.error_pct, "3°: {at3:?}");
-    for row in &r.trim[1..] {
-        assert!(
-            row.pid.error_pct < 1.5 && row.smc.error_pct < 1.5,
-            "{row:?}"
-        );
+    let id = &r.identification;
+    assert!(id.ga_refined.training_total <= id.least_squares.training_total);
+    for rows in [&r.trim_still, &r.trim_waves] {
+        assert!(!rows[0].reachable, "3°: {:?}", rows[0]);
+        for row in &rows[1..] {
+            assert!(
+                row.reachable && row.pid.error_pct < 1.5 && row.smc.error_pct < 1.5,
+                "{row:?}"
+            );
+        }
     }
     let report = std::fs::read_to_string(&summary.report).unwrap();
     assert!(

@@ -407,10 +407,10 @@ fn comparison_panel(
 /// The GA's settings on the command line; the rest are the seeds' defaults.
 #[derive(Debug, clap::Args)]
 pub struct GaArgs {
-    /// GA population (the seed's 200).
+    /// GA population (seed 5's 200; seed 4's is not legible).
     #[arg(long, default_value_t = 200)]
     pub ga_population: usize,
-    /// GA generations (the seed's 80).
+    /// GA generations (seed 5's 80; seed 4's is not legible).
     #[arg(long, default_value_t = 80)]
     pub ga_generations: usize,
     /// Seed of every random choice.
@@ -686,9 +686,11 @@ pub struct ShipArgs {
     /// GA settings.
     #[command(flatten)]
     pub ga: GaArgs,
-    /// Half-width of the GA's box per entry, as a multiple of |least squares| + 1.
-    #[arg(long, default_value_t = 0.2)]
-    pub spread: f64,
+    /// Refine least squares instead: search `least squares ± (|least squares| + 1)·SPREAD` per
+    /// entry, starting from it. Without it the GA starts from a random population over the
+    /// physical ranges of `identify::ship::physical_bounds`, as the seed does.
+    #[arg(long)]
+    pub spread: Option<f64>,
     /// Moving-average width of the least-squares prefilter, samples.
     #[arg(long, default_value_t = 5)]
     pub smoothing: usize,
@@ -773,7 +775,9 @@ pub fn run_ship(args: &ShipArgs) -> anyhow::Result<String> {
         ship_experiments(&table).with_context(|| table.path.display().to_string())?;
     let search = ship::ShipSearch {
         ga: args.ga.ga(),
-        spread: args.spread,
+        start: args.spread.map_or(ship::GaStart::Physical, |spread| {
+            ship::GaStart::AroundLeastSquares { spread }
+        }),
         smoothing: args.smoothing,
     };
     let bar = progress::bar(0, "GA");
@@ -783,12 +787,13 @@ pub fn run_ship(args: &ShipArgs) -> anyhow::Result<String> {
         let record = ShipFitToml {
             command: format!(
                 "plantlab identify ship --data {} --ga-population {} --ga-generations {} \
-                 --seed {} --spread {} --smoothing {} --out {}",
+                 --seed {}{} --smoothing {} --out {}",
                 args.data.display(),
                 args.ga.ga_population,
                 args.ga.ga_generations,
                 args.ga.seed,
-                args.spread,
+                args.spread
+                    .map_or(String::new(), |s| format!(" --spread {s}")),
                 args.smoothing,
                 path.display()
             ),

@@ -10,7 +10,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// GA settings. [`Default`] gives the seeds' (population 200, 80 generations, pc 0.8, pm 0.05).
+/// GA settings. [`Default`] gives seed 5's (population 200, 80 generations, pc 0.8, pm 0.05);
+/// seed 4 names its operators but its sizes are not legible.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ga {
     /// Individuals per generation.
@@ -210,7 +211,9 @@ impl Ga {
 }
 
 /// Selection weights for minimisation: `1/(1 + (c − c_min)/s)` with `s` the mean excess cost,
-/// so the wheel favours low costs whatever their scale; infinite costs get no share.
+/// so the wheel favours low costs whatever their scale; infinite costs get no share, unless no
+/// cost is finite (a random population of diverging candidates), when every one has an equal
+/// share.
 fn roulette_weights(costs: &[f64]) -> Vec<f64> {
     let min = costs.iter().copied().fold(f64::INFINITY, f64::min);
     let finite: Vec<f64> = costs
@@ -218,6 +221,9 @@ fn roulette_weights(costs: &[f64]) -> Vec<f64> {
         .filter(|c| c.is_finite())
         .map(|c| c - min)
         .collect();
+    if finite.is_empty() {
+        return vec![1.0; costs.len()];
+    }
     let scale = (finite.iter().sum::<f64>() / finite.len().max(1) as f64).max(1e-300);
     costs
         .iter()
@@ -293,6 +299,21 @@ mod tests {
             .minimise(&b, sphere, &[vec![0.0, 0.5]], &ProgressBar::hidden())
             .unwrap();
         assert_eq!(o.cost, 0.0);
+    }
+
+    #[test]
+    fn a_population_without_a_finite_cost_still_breeds() {
+        let b = Bounds::new([("x", -5.0, 5.0), ("y", -5.0, 5.0)]).unwrap();
+        let ga = Ga {
+            population: 10,
+            generations: 3,
+            ..Ga::default()
+        };
+        let o = ga
+            .minimise(&b, |_| f64::INFINITY, &[], &ProgressBar::hidden())
+            .unwrap();
+        assert_eq!(o.evaluations, 40);
+        assert_eq!(roulette_weights(&[f64::INFINITY; 3]), [1.0; 3]);
     }
 
     #[test]

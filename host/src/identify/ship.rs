@@ -267,20 +267,67 @@ pub struct ShipFit {
     pub validation: Vec<(usize, f64, f64)>,
 }
 
+/// Highest natural frequency the physical search box admits, in rad/s: about three times the
+/// fastest test sinusoid (10.41 rad/s).
+pub const MAX_FREQUENCY_RAD_S: f64 = 30.0;
+/// Lever arm between heave and pitch in the physical search box, in m: the model's length
+/// overall (1.5 m).
+pub const LEVER_ARM_M: f64 = 1.5;
+/// Largest static shift per unit stroke the physical search box admits: heave in m and pitch in
+/// rad (0.1 m and 0.1 rad, several times the seed's 14 mm and 3° over the full stroke).
+pub const MAX_STATIC_SHIFT: f64 = 0.1;
+
+/// The GA's search box over physical ranges, no sign assumed (the seed's Table 7 has entries of
+/// either sign). With ω the highest natural frequency [`MAX_FREQUENCY_RAD_S`], L the lever arm
+/// [`LEVER_ARM_M`] and Δ the largest static shift [`MAX_STATIC_SHIFT`]: stiffness on its own
+/// axis |a1|, |a8| ≤ ω², pitch into heave |a4| ≤ ω²·L, heave into pitch |a5| ≤ ω²/L; damping
+/// |a2|, |a7| ≤ 2ω, |a3| ≤ 2ω·L, |a6| ≤ 2ω/L; stroke |b1|, |b2| ≤ ω²·Δ.
+pub fn physical_bounds() -> Bounds {
+    let (w, l) = (MAX_FREQUENCY_RAD_S, LEVER_ARM_M);
+    let half = [
+        w * w,
+        2.0 * w,
+        2.0 * w * l,
+        w * w * l,
+        w * w / l,
+        2.0 * w / l,
+        2.0 * w,
+        w * w,
+        w * w * MAX_STATIC_SHIFT,
+        w * w * MAX_STATIC_SHIFT,
+    ];
+    Bounds::new(NAMES.iter().zip(half).map(|(&name, h)| (name, -h, h)))
+        .expect("the physical half-widths are positive and finite")
+}
+
+/// Where the GA searches and starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GaStart {
+    /// The seed's method: a random initial population over [`physical_bounds`], nothing
+    /// taken from least squares.
+    Physical,
+    /// A refinement of least squares: the box `least squares ± (|least squares| + 1)·spread`
+    /// per entry, the least-squares model among the initial individuals (with elitism the GA
+    /// cannot end worse than least squares on the training tests).
+    AroundLeastSquares {
+        /// Half-width of the box per entry, as a multiple of `|least squares| + 1`.
+        spread: f64,
+    },
+}
+
 /// Settings of [`identify`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShipSearch {
     /// The GA.
     pub ga: Ga,
-    /// Half-width of the GA's box per entry, as a multiple of `|least squares| + 1`.
-    pub spread: f64,
+    /// Where the GA searches and starts.
+    pub start: GaStart,
     /// Moving-average width of the least-squares prefilter, samples.
     pub smoothing: usize,
 }
 
-/// Fit by least squares, then by the GA on the total training objective within
-/// `least squares ± (|least squares| + 1)·spread` per entry, the least-squares model among the
-/// initial individuals; judge both on the validation tests.
+/// Fit by least squares, then by the GA on the total training objective (searching as
+/// `settings.start` says); judge both on the validation tests.
 pub fn identify(
     training: &[Experiment],
     validation: &[Experiment],
@@ -289,24 +336,29 @@ pub fn identify(
     progress: &ProgressBar,
 ) -> Result<ShipFit, DataError> {
     let ls = least_squares(training, dt_s, settings.smoothing)?;
-    let (ga, spread) = (&settings.ga, settings.spread);
     let centre = ls.to_vec();
-    let bounds = Bounds::new(centre.iter().zip(NAMES).map(|(&c, name)| {
-        let half = (c.abs() + 1.0) * spread;
-        (name, c - half, c + half)
-    }))
-    .map_err(|e| DataError::Setting {
-        field: "spread",
-        reason: e.to_string(),
-    })?;
+    let (bounds, initial) = match settings.start {
+        GaStart::Physical => (physical_bounds(), Vec::new()),
+        GaStart::AroundLeastSquares { spread } => {
+            let bounds = Bounds::new(centre.iter().zip(NAMES).map(|(&c, name)| {
+                let half = (c.abs() + 1.0) * spread;
+                (name, c - half, c + half)
+            }))
+            .map_err(|e| DataError::Setting {
+                field: "spread",
+                reason: e.to_string(),
+            })?;
+            (bounds, vec![centre])
+        }
+    };
     let total = |m: &HeavePitch| -> f64 { training.iter().map(|e| m.objective(e, dt_s)).sum() };
-    let optimum = ga.minimise(
+    let optimum = settings.ga.minimise(
         &bounds,
         |x| {
             // An unstable candidate diverges: its cost is huge or infinite, never chosen.
             total(&HeavePitch::from_slice(x))
         },
-        &[centre],
+        &initial,
         progress,
     )?;
     let best = HeavePitch::from_slice(&optimum.x);
@@ -398,6 +450,26 @@ mod tests {
         };
         let err = least_squares(&[e], 0.01, 1).unwrap_err().to_string();
         assert!(err.contains("test 7"), "{err}");
+    }
+
+    #[test]
+    fn physical_bounds_hold_the_seeds_table_and_the_simulated_hull() {
+        let b = physical_bounds();
+        let inside = |m: &HeavePitch| {
+            m.to_vec()
+                .iter()
+                .zip(b.lo.iter().zip(&b.hi))
+                .all(|(v, (lo, hi))| lo < v && v < hi)
+        };
+        assert!(inside(&HeavePitch::seed4()));
+        // A hull of natural frequencies 8 and 7 rad/s, damping ratios 0.3 and 0.35, coupling
+        // 0.2, whose full stroke lifts 14 mm and trims 3° (`hil-sim/plants/ship.toml`).
+        let (wh, wp, k) = (8.0f64, 7.0f64, 0.2 * 8.0 * 7.0);
+        let hull = HeavePitch {
+            a: [-wh * wh, -4.8, 0.0, -k, -k, 0.0, -4.9, -wp * wp],
+            b: [wh * wh * -0.014 + k * -0.052, k * -0.014 + wp * wp * -0.052],
+        };
+        assert!(inside(&hull));
     }
 
     #[test]

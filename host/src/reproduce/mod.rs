@@ -91,6 +91,39 @@ impl Seed {
     }
 }
 
+/// Mean and sample standard deviation of `values` (the deviation 0 for fewer than two).
+pub fn mean_and_spread(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let spread = if values.len() < 2 {
+        0.0
+    } else {
+        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    };
+    (mean, spread)
+}
+
+/// How a paper's item stands in its reproduction (the report's "Fidelity" table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fidelity {
+    /// Reproduced as the paper writes it.
+    AsWritten,
+    /// Replaced by something else, for the reason given beside it.
+    Substituted,
+    /// Not reproduced at all.
+    Missing,
+}
+
+impl Fidelity {
+    fn label(self) -> &'static str {
+        match self {
+            Fidelity::AsWritten => "reproduced as written",
+            Fidelity::Substituted => "substituted",
+            Fidelity::Missing => "missing",
+        }
+    }
+}
+
 /// How long a study runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Length {
@@ -225,6 +258,16 @@ impl Study {
     pub fn table(&mut self, header: &[&str], rows: &[Vec<String>]) {
         let table = markdown_table(header, rows);
         let _ = writeln!(self.markdown, "{table}");
+    }
+
+    /// The report's "Fidelity" section: each of the paper's items, how it stands here and why.
+    pub fn fidelity(&mut self, rows: &[(&str, Fidelity, &str)]) {
+        self.section("Fidelity");
+        let rows: Vec<Vec<String>> = rows
+            .iter()
+            .map(|(item, f, why)| vec![item.to_string(), f.label().to_string(), why.to_string()])
+            .collect();
+        self.table(&["paper item", "here", "why"], &rows);
     }
 
     /// Add the file `name` (relative to the report folder) with its contents.

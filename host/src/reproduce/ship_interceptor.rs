@@ -5,10 +5,13 @@
 //!    tank's gauges with one count of noise), through the firmware: its PID with `kp = 1` and
 //!    the feedback channel left unconnected passes the planned stroke to the servo.
 //! 2. The heave–pitch matrices are identified by least squares and by the GA on the seed's split
-//!    ([`crate::identify::ship`]); the objective table stands beside the seed's.
+//!    ([`crate::identify::ship`]), the GA from random populations over physical ranges in
+//!    [`GA_RUNS`] runs of their own seeds; the objective table (mean ± spread over the runs)
+//!    stands beside the seed's.
 //! 3. PID and sliding mode are designed on the identified pitch channel for the same dominant
-//!    closed-loop poles, and hold trim at 3, 4 and 5 ° in regular head waves (the waves of
-//!    `hil-sim/plants/ship_waves.toml`); the steady-state trim stands beside the seed's table.
+//!    closed-loop poles, and hold trim at 3, 4 and 5 ° in still water (the seed's Table 10) and,
+//!    as an extra, in regular head waves (the waves of `hil-sim/plants/ship_waves.toml`); a set
+//!    point below the full-stroke trim is marked unreachable and not counted.
 //! 4. Sim-to-real: an open-loop multisine on the hull with waves, rack play (backlash) and gauge
 //!    noise, diagnosed against the identified pitch transfer function as nominal.
 //!
@@ -25,7 +28,7 @@ use crate::diagnose::nominal::zoh_discretise;
 use crate::diagnose::NominalSpec;
 use crate::identify::excitation::{LineSelection, Multisine};
 use crate::identify::ga::Ga;
-use crate::identify::ship::{self, Experiment, HeavePitch, ShipFit, ShipSearch};
+use crate::identify::ship::{self, Experiment, GaStart, HeavePitch, ShipFit, ShipSearch};
 use crate::plot::{Curve, Panel, PALETTE};
 use anyhow::Context as _;
 use indicatif::ProgressBar;
@@ -122,19 +125,23 @@ pub struct TrimRow {
     pub pid: TrimMetrics,
     /// The sliding-mode run.
     pub smc: TrimMetrics,
+    /// Whether the desired trim is within the interceptor's reach (at or above the hull's
+    /// static trim at full stroke); an unreachable one is reported, not counted in the verdict.
+    pub reachable: bool,
 }
 
 /// The study's key numbers.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ShipResults {
-    /// Total objective over the training tests: (GA, least squares).
-    pub training_total: (f64, f64),
-    /// Objective per validation test: (test, GA, least squares).
-    pub validation: Vec<(usize, f64, f64)>,
-    /// Total objective over the step tests 1–5, used in no fit: (GA, least squares).
-    pub steps_total: (f64, f64),
-    /// The trim table.
-    pub trim: Vec<TrimRow>,
+    /// GA vs least squares.
+    pub identification: Identification,
+    /// The simulated hull's static trim at full stroke, in degrees: the lowest trim the
+    /// interceptor reaches.
+    pub full_stroke_deg: f64,
+    /// The trim table in still water (the seed's Table 10).
+    pub trim_still: Vec<TrimRow>,
+    /// The trim table in regular head waves (an extra).
+    pub trim_waves: Vec<TrimRow>,
     /// The sim-to-real verdict.
     pub verdict: String,
 }
@@ -163,17 +170,101 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<ShipResults> {
         firmware,
     };
     let (experiments, operating_pitch_rad) = identification_tests(study, &mut rig)?;
-    let (fit, steps_total) = identify(study, &experiments)?;
-    let design_model = pitch_design_model(&fit.ga, operating_pitch_rad)?;
-    let trim = trim_study(study, &mut rig, &design_model)?;
+    let (identification, ga_models) = identify(study, &experiments)?;
+    let design_model = design_on_best(study, &ga_models, operating_pitch_rad)?;
+    let full_stroke_deg = Water::Calm.params()?.static_map(100.0)[1].to_degrees();
+    let trim_still = trim_study(study, &mut rig, &design_model, Water::Calm)?;
+    let trim_waves = trim_study(study, &mut rig, &design_model, Water::Waves)?;
     let verdict = sim_to_real(study, &mut rig, &design_model)?;
+    fidelity(study);
     Ok(ShipResults {
-        training_total: fit.training_total,
-        validation: fit.validation,
-        steps_total,
-        trim,
+        identification,
+        full_stroke_deg,
+        trim_still,
+        trim_waves,
         verdict,
     })
+}
+
+/// The design model from the first of `models` (best first) whose pitch equation is a damped
+/// oscillator; the report names it and the ones passed over.
+fn design_on_best(
+    study: &mut Study,
+    models: &[(String, HeavePitch)],
+    operating_pitch_rad: f64,
+) -> anyhow::Result<SecondOrderModel> {
+    let mut passed = Vec::new();
+    for (name, model) in models {
+        match pitch_design_model(model, operating_pitch_rad) {
+            Ok(design) => {
+                study.paragraph(&format!(
+                    "The trim laws are designed on the GA model of lowest training total whose \
+                     own pitch equation is a damped oscillator: {name}{}.",
+                    if passed.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (passed over: {})", passed.join("; "))
+                    }
+                ));
+                return Ok(design);
+            }
+            Err(e) => passed.push(format!("{name}, {e}")),
+        }
+    }
+    anyhow::bail!("no GA model gives a pitch design: {}", passed.join("; "))
+}
+
+/// The report's Fidelity table.
+fn fidelity(study: &mut Study) {
+    use super::Fidelity::{AsWritten, Missing, Substituted};
+    study.fidelity(&[
+        (
+            "towing-tank hull (1.5 m model, interceptor on a servo)",
+            Substituted,
+            "plantlab's simulated hull on the seed's static trim/sinkage map (Tables 4–5)",
+        ),
+        (
+            "15 identification tests (Table 3), split 8 training / 2 validation",
+            AsWritten,
+            "",
+        ),
+        (
+            "model equation placing a1..a8, b1, b2",
+            Substituted,
+            "not legible: a coupled heave–pitch structure in which Table 7 gives a stable hull",
+        ),
+        (
+            "GA operators (selection, crossover, mutation) from a random population",
+            AsWritten,
+            "over physical ranges of the entries",
+        ),
+        (
+            "GA population and generations",
+            Substituted,
+            "not legible: seed 5's (200, 80)",
+        ),
+        (
+            "least squares (Tables 8–9)",
+            AsWritten,
+            "equation error after a moving average",
+        ),
+        (
+            "PID and SMC gains",
+            Substituted,
+            "not given: both designed for the same dominant closed-loop poles",
+        ),
+        ("trim at 3/4/5° in still water (Table 10)", AsWritten, ""),
+        (
+            "disturbance rejection in the tank (Figs. 16–21)",
+            Substituted,
+            "regular head waves on the simulated hull (an extra trim table)",
+        ),
+        (
+            "trim and sinkage figures of the runs (Figs. 10–21)",
+            Missing,
+            "the steady-state table is compared, not the traces",
+        ),
+    ]);
 }
 
 /// The firmware session and its description, for the runs' metadata.
@@ -300,8 +391,8 @@ impl Plant for Wired {
 enum Water {
     /// Calm towing tank.
     Calm,
-    /// Calm hull in the regular waves of `ship_waves.toml` (no rack play): the trim runs'
-    /// disturbance.
+    /// Calm hull in the regular waves of `ship_waves.toml` (no rack play): the extra trim
+    /// table's disturbance.
     Waves,
     /// `ship_waves.toml` as it is: waves and rack play.
     WavesAndPlay,
@@ -525,12 +616,86 @@ fn hull_linearisation(p: &ShipParams) -> HeavePitch {
     }
 }
 
+/// GA runs from a random population, each with its own seed, in the full study (the short one
+/// makes 3): the spread over seeds is what the comparison with least squares must beat.
+pub const GA_RUNS: usize = 5;
+
+/// GA runs of `study`.
+fn ga_runs(study: &Study) -> usize {
+    if study.is_short() {
+        3
+    } else {
+        GA_RUNS
+    }
+}
+
+/// The objectives of one model on the seed's split.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Objectives {
+    /// Total over the training tests 6, 7, 9, 10, 11, 12, 14, 15.
+    pub training_total: f64,
+    /// Per validation test: (test, objective).
+    pub validation: Vec<(usize, f64)>,
+    /// Total over the step tests 1–5, used in no fit.
+    pub steps_total: f64,
+}
+
+/// One GA run from a random population over the physical bounds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GaRun {
+    /// The run's seed.
+    pub seed: u64,
+    /// Cost evaluations spent.
+    pub evaluations: usize,
+    /// Its model's objectives.
+    pub objectives: Objectives,
+}
+
+/// Every identification of the study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Identification {
+    /// Least squares (the same for every run: it has no random choice).
+    pub least_squares: Objectives,
+    /// The GA from random populations over the physical bounds, one per seed.
+    pub ga_random: Vec<GaRun>,
+    /// The GA refining least squares (its box ±20 % about it, started from it): an extra.
+    pub ga_refined: Objectives,
+}
+
+/// The objectives of `model` on `experiments`, split as the seed does.
+fn objectives(model: &HeavePitch, experiments: &[Experiment]) -> Objectives {
+    let total = |tests: &[usize]| -> f64 {
+        experiments
+            .iter()
+            .filter(|e| tests.contains(&e.test))
+            .map(|e| model.objective(e, DT_S))
+            .sum()
+    };
+    Objectives {
+        training_total: total(&ship::TRAINING),
+        validation: ship::VALIDATION.iter().map(|&t| (t, total(&[t]))).collect(),
+        steps_total: total(&[1, 2, 3, 4, 5]),
+    }
+}
+
+/// `mean ± spread (min–max)` of `values`, four decimals.
+fn spread_cell(values: &[f64]) -> String {
+    let (mean, spread) = super::mean_and_spread(values);
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    format!("{mean:.4} ± {spread:.4} ({lo:.4}–{hi:.4})")
+}
+
 /// GA vs least squares on the seed's split; tables, the identified TOML and the validation plot.
-/// Returns the fit and the total objective of both models on the step tests.
+/// Returns every identification and the GA models (random-start runs and the refinement, each
+/// named), lowest training total first: the seed designs its trim laws on its GA model.
 fn identify(
     study: &mut Study,
     experiments: &[Experiment],
-) -> anyhow::Result<(ShipFit, (f64, f64))> {
+) -> anyhow::Result<(Identification, Vec<(String, HeavePitch)>)> {
     let pick = |tests: &[usize]| -> Vec<Experiment> {
         experiments
             .iter()
@@ -539,72 +704,146 @@ fn identify(
             .collect()
     };
     let (training, validation) = (pick(&ship::TRAINING), pick(&ship::VALIDATION));
-    // The seed's GA sizes in both studies (the short one has shorter records); mutations of
-    // 2 % of the box: fine enough to refine the least-squares start.
+    // Seed 5's GA sizes and operators (seed 4 names the operators; its sizes are not legible),
+    // the same in both studies (the short one has shorter records).
     let ga = Ga {
-        mutation_sigma: 0.02,
         seed: study.opts.seed,
         ..Ga::default()
     };
-    let search = ShipSearch {
-        ga,
-        spread: 0.2,
-        smoothing: 5,
-    };
-    study.note("identifying: least squares, then the GA");
-    let fit = ship::identify(
+    let smoothing = 5;
+    let runs = ga_runs(study);
+    study.note(&format!(
+        "identifying: least squares, then {runs} GA runs from random populations"
+    ));
+    let mut fits: Vec<(GaRun, ShipFit)> = Vec::new();
+    for run in 0..runs as u64 {
+        let search = ShipSearch {
+            ga: Ga {
+                seed: ga.seed + run,
+                ..ga.clone()
+            },
+            start: GaStart::Physical,
+            smoothing,
+        };
+        let fit = ship::identify(
+            &training,
+            &validation,
+            DT_S,
+            &search,
+            &ProgressBar::hidden(),
+        )?;
+        let run = GaRun {
+            seed: search.ga.seed,
+            evaluations: fit.optimum.evaluations,
+            objectives: objectives(&fit.ga, experiments),
+        };
+        fits.push((run, fit));
+    }
+    // The extra: the GA as a refinement of least squares, mutations of 2 % of its smaller box.
+    let refined = ship::identify(
         &training,
         &validation,
         DT_S,
-        &search,
+        &ShipSearch {
+            ga: Ga {
+                mutation_sigma: 0.02,
+                ..ga.clone()
+            },
+            start: GaStart::AroundLeastSquares { spread: 0.2 },
+            smoothing,
+        },
         &ProgressBar::hidden(),
     )?;
-    let steps = pick(&[1, 2, 3, 4, 5]);
-    let total = |m: &HeavePitch| steps.iter().map(|e| m.objective(e, DT_S)).sum::<f64>();
-    let steps_total = (total(&fit.ga), total(&fit.least_squares));
+    let least_squares = refined.least_squares;
+    let best = fits
+        .iter()
+        .min_by(|a, b| {
+            a.0.objectives
+                .training_total
+                .total_cmp(&b.0.objectives.training_total)
+        })
+        .map(|(_, fit)| fit.clone())
+        .context("no GA run")?;
+    let result = Identification {
+        least_squares: objectives(&least_squares, experiments),
+        ga_random: fits.iter().map(|(run, _)| run.clone()).collect(),
+        ga_refined: objectives(&refined.ga, experiments),
+    };
 
     study.section("GA vs least squares (the seed's objective table)");
+    let bounds = ship::physical_bounds();
+    let half: Vec<String> = ship::NAMES
+        .iter()
+        .zip(&bounds.hi)
+        .map(|(n, h)| format!("{n} ±{h:.0}"))
+        .collect();
     study.paragraph(&format!(
         "Objective per test: the heave and pitch mean squared simulation errors, each divided by \
          the measured signal's mean square, summed (the seed's). Least squares is the equation \
-         error of central differences after a 5-sample moving average twice; the GA (population \
-         {}, {} generations, the seed's operators) minimises the training total within ±{:.0} % \
-         of (|least squares| + 1) per entry, the least-squares model among its first \
-         individuals (search: {}).",
-        search.ga.population,
-        search.ga.generations,
-        100.0 * search.spread,
-        fit.optimum.summary()
+         error of central differences after a 5-sample moving average twice. The GA minimises the \
+         training total from a random initial population over physical ranges, nothing taken \
+         from least squares: natural frequencies up to {:.0} rad/s, a lever arm of {} m between \
+         heave and pitch, static shifts up to {} m or rad per full stroke ({}; the seed's Table 7 \
+         lies inside). Its sizes: population {}, {} generations, pc {}, pm {}, Gaussian mutation \
+         of {} of the box, {} elite — seed 5's, since seed 4 names its operators (selection, \
+         crossover, mutation) but its population and generations are not legible. {} runs, \
+         seeds {}–{}, {} evaluations each; the table gives mean ± standard deviation (min–max) \
+         over the runs. Extra, not the seed's method: the GA refining least squares (box ±20 % of \
+         (|least squares| + 1) about it, least squares among its first individuals, mutations of \
+         2 % of the box): with elitism it cannot end worse than least squares on training.",
+        ship::MAX_FREQUENCY_RAD_S,
+        ship::LEVER_ARM_M,
+        ship::MAX_STATIC_SHIFT,
+        half.join(", "),
+        ga.population,
+        ga.generations,
+        ga.crossover_prob,
+        ga.mutation_prob,
+        ga.mutation_sigma,
+        ga.elite,
+        runs,
+        ga.seed,
+        ga.seed + runs as u64 - 1,
+        fits[0].0.evaluations,
     ));
+    let runs = &result.ga_random;
+    let column = |f: &dyn Fn(&Objectives) -> f64| -> Vec<f64> {
+        runs.iter().map(|r| f(&r.objectives)).collect()
+    };
+    let ls = &result.least_squares;
     let mut rows = vec![vec![
         "training total (tests 6, 7, 9, 10, 11, 12, 14, 15)".to_string(),
-        format!("{:.4}", fit.training_total.0),
-        format!("{:.4}", fit.training_total.1),
+        spread_cell(&column(&|o| o.training_total)),
+        format!("{:.4}", ls.training_total),
+        format!("{:.4}", result.ga_refined.training_total),
         format!("{:.4}", PAPER_OBJECTIVE[0].1),
         format!("{:.4}", PAPER_OBJECTIVE[0].2),
     ]];
-    for (i, (test, g, l)) in fit.validation.iter().enumerate() {
+    for (i, &(test, l)) in ls.validation.iter().enumerate() {
         let paper = PAPER_OBJECTIVE[1 + i];
         rows.push(vec![
             format!("validation test {test}"),
-            format!("{g:.4}"),
+            spread_cell(&column(&|o| o.validation[i].1)),
             format!("{l:.4}"),
+            format!("{:.4}", result.ga_refined.validation[i].1),
             format!("{:.4}", paper.1),
             format!("{:.4}", paper.2),
         ]);
     }
     rows.push(vec![
         "step tests 1–5 (in no fit)".into(),
-        format!("{:.4}", steps_total.0),
-        format!("{:.4}", steps_total.1),
+        spread_cell(&column(&|o| o.steps_total)),
+        format!("{:.4}", ls.steps_total),
+        format!("{:.4}", result.ga_refined.steps_total),
         "—".into(),
         "—".into(),
     ]);
     study.table(
         &[
             "objective",
-            "GA",
+            "GA from random (the seed's method)",
             "least squares",
+            "GA refining least squares (extra)",
             "paper GA",
             "paper least squares",
         ],
@@ -616,20 +855,36 @@ fn identify(
          retracted interceptor, far from the sinusoids' operating stroke: the static map's \
          slope differs there, which a linear model about 50 % cannot follow.",
     );
-    let ga_better = fit.validation.iter().filter(|(_, g, l)| g < l).count();
+    let beats = |o: &Objectives| {
+        o.validation
+            .iter()
+            .zip(&ls.validation)
+            .all(|(g, l)| g.1 < l.1)
+    };
+    let winners = runs.iter().filter(|r| beats(&r.objectives)).count();
+    let (ratio, ratio_spread) =
+        super::mean_and_spread(&column(&|o| o.training_total / ls.training_total));
     study.paragraph(&format!(
-        "The seed's claim, the GA model better than least squares on the validation tests: {} \
-         (GA lower on {ga_better} of {} validation tests; training total GA/LS {:.3}, the \
-         seed's {:.3}).",
-        if ga_better == fit.validation.len() {
-            "holds"
-        } else {
-            "not reproduced"
+        "The seed's claim, the GA model better than least squares on both validation tests: {} \
+         (the GA from random lower on both in {winners} of {} runs; training total GA/LS {:.3} ± \
+         {:.3}, the seed's {:.3}). The GA refining least squares is lower on both validation \
+         tests: {}.",
+        match winners {
+            0 => "not reproduced",
+            n if n == runs.len() => "holds",
+            _ => "holds in some runs only",
         },
-        fit.validation.len(),
-        fit.training_total.0 / fit.training_total.1,
-        PAPER_OBJECTIVE[0].1 / PAPER_OBJECTIVE[0].2
+        runs.len(),
+        ratio,
+        ratio_spread,
+        PAPER_OBJECTIVE[0].1 / PAPER_OBJECTIVE[0].2,
+        if beats(&result.ga_refined) {
+            "yes"
+        } else {
+            "no"
+        },
     ));
+    let fit = best;
 
     let calm = Water::Calm.params()?;
     let linear = hull_linearisation(&calm);
@@ -637,7 +892,10 @@ fn identify(
         |m: &HeavePitch| -> Vec<String> { m.to_vec().iter().map(|v| format!("{v:.3}")).collect() };
     let mut rows = Vec::new();
     for (name, values) in [
-        ("GA", entry(&fit.ga)),
+        (
+            "GA (the random-start run of lowest training total)",
+            entry(&fit.ga),
+        ),
         ("least squares", entry(&fit.least_squares)),
         ("hull simulator linearised at 50 %", entry(&linear)),
         ("paper, Table 7", entry(&HeavePitch::seed4())),
@@ -727,7 +985,26 @@ fn identify(
             ],
         )?;
     }
-    Ok((fit, steps_total))
+    let mut models: Vec<(f64, String, HeavePitch)> = fits
+        .iter()
+        .map(|(run, fit)| {
+            (
+                run.objectives.training_total,
+                format!("the GA run from random of seed {}", run.seed),
+                fit.ga,
+            )
+        })
+        .chain(std::iter::once((
+            result.ga_refined.training_total,
+            "the GA refining least squares".to_string(),
+            refined.ga,
+        )))
+        .collect();
+    models.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok((
+        result,
+        models.into_iter().map(|(_, name, m)| (name, m)).collect(),
+    ))
 }
 
 /// The second-order pitch model both laws are designed on: `θ'' = −a0·θ − a1·θ' + b·u + c`
@@ -842,14 +1119,15 @@ fn steady_state(run: &[Sample], window: usize, desired_deg: f64, dac_lsb_pct: f6
     }
 }
 
-/// PID vs sliding mode holding trim at 3, 4 and 5 ° in waves.
+/// PID vs sliding mode holding trim at 3, 4 and 5 ° in `water` (calm: the seed's Table 10;
+/// waves: an extra).
 fn trim_study(
     study: &mut Study,
     rig: &mut Rig,
     second_order: &SecondOrderModel,
+    water: Water,
 ) -> anyhow::Result<Vec<TrimRow>> {
     let d = Durations::of(study);
-    let water = Water::Waves;
     let effects = water.describe()?;
     let hull = water.hull(false)?;
     let (lsb, dac) = (hull.sensor(0).lsb, hull.dac_lsb());
@@ -860,47 +1138,65 @@ fn trim_study(
         [0.0, 100.0].map(|pct| calm.static_map(pct)[1].to_degrees());
     let operating_pitch_rad = (second_order.c as f64 + second_order.b as f64 * SINE_CENTRE_PCT)
         / second_order.a0_per_s2 as f64;
-    study.section("Trim control: PID vs sliding mode (the seed's steady-state table)");
-    study.paragraph(&format!(
-        "Both laws act on the GA model's pitch channel reduced to `θ'' = −a0·θ − a1·θ' + b·u + c` \
-         (a0 = {:.2} 1/s², a1 = {:.3} 1/s from a8 and a7; b = {:.3e} rad/s² per % so that the \
-         static gain is the full model's; c = {:.4} rad/s² so that it rests at the measured \
-         {:.2}° at {SINE_CENTRE_PCT} %). Both are designed for the same dominant pair, ω = {:.2} \
-         rad/s at ζ = {}: the PID places its third (integral) pole at {:.2} rad/s — reverse \
-         acting, since more stroke lowers the trim: kp = {:.1} %/°, ki = {:.1} %/(°·s), kd = \
-         {:.2} %·s/°; the sliding surface `s = ė + λe + λi∫e` has λ = {:.2} 1/s, λi = {:.2} \
-         1/s², the switching gain K = {} % and the boundary layer φ = {:.4} rad/s put the \
-         reaching pole at {:.1} rad/s. Derivatives filtered over {} s in both.",
-        second_order.a0_per_s2,
-        second_order.a1_per_s,
-        second_order.b,
-        second_order.c,
-        operating_pitch_rad.to_degrees(),
-        design.frequency_ratio * (second_order.a0_per_s2 as f64).sqrt(),
-        design.damping_ratio,
-        design.integral_pole_ratio
-            * design.frequency_ratio
-            * (second_order.a0_per_s2 as f64).sqrt(),
-        pid.kp as f64 / 1f64.to_degrees(),
-        pid.ki_per_s as f64 / 1f64.to_degrees(),
-        pid.kd_s as f64 / 1f64.to_degrees(),
-        smc.lambda_per_s,
-        smc.lambda_i_per_s2,
-        smc.k,
-        smc.boundary_layer,
-        design.reaching_pole_ratio
-            * design.frequency_ratio
-            * (second_order.a0_per_s2 as f64).sqrt(),
-        design.derivative_filter_s
-    ));
+    let (title, tag) = match water {
+        Water::Calm => (
+            "Trim control in still water: PID vs sliding mode (the seed's Table 10)",
+            "still",
+        ),
+        _ => (
+            "Trim control in regular head waves: PID vs sliding mode (an extra)",
+            "waves",
+        ),
+    };
+    study.section(title);
+    if water == Water::Calm {
+        study.paragraph(&format!(
+            "Both laws act on the GA model's pitch channel reduced to `θ'' = −a0·θ − a1·θ' + b·u + c` \
+             (a0 = {:.2} 1/s², a1 = {:.3} 1/s from a8 and a7; b = {:.3e} rad/s² per % so that the \
+             static gain is the full model's; c = {:.4} rad/s² so that it rests at the measured \
+             {:.2}° at {SINE_CENTRE_PCT} %). Both are designed for the same dominant pair, ω = {:.2} \
+             rad/s at ζ = {}: the PID places its third (integral) pole at {:.2} rad/s — reverse \
+             acting, since more stroke lowers the trim: kp = {:.1} %/°, ki = {:.1} %/(°·s), kd = \
+             {:.2} %·s/°; the sliding surface `s = ė + λe + λi∫e` has λ = {:.2} 1/s, λi = {:.2} \
+             1/s², the switching gain K = {} % and the boundary layer φ = {:.4} rad/s put the \
+             reaching pole at {:.1} rad/s. Derivatives filtered over {} s in both. The seed's \
+             Table 10 is in still water; the same laws in regular head waves follow as an extra.",
+            second_order.a0_per_s2,
+            second_order.a1_per_s,
+            second_order.b,
+            second_order.c,
+            operating_pitch_rad.to_degrees(),
+            design.frequency_ratio * (second_order.a0_per_s2 as f64).sqrt(),
+            design.damping_ratio,
+            design.integral_pole_ratio
+                * design.frequency_ratio
+                * (second_order.a0_per_s2 as f64).sqrt(),
+            pid.kp as f64 / 1f64.to_degrees(),
+            pid.ki_per_s as f64 / 1f64.to_degrees(),
+            pid.kd_s as f64 / 1f64.to_degrees(),
+            smc.lambda_per_s,
+            smc.lambda_i_per_s2,
+            smc.k,
+            smc.boundary_layer,
+            design.reaching_pole_ratio
+                * design.frequency_ratio
+                * (second_order.a0_per_s2 as f64).sqrt(),
+            design.derivative_filter_s
+        ));
+    }
     study.paragraph(&format!(
         "Each run starts from the retracted interceptor ({:.2}°) and asks the desired trim from \
-         t = 0 for {:.0} s; the disturbance is {effects}. Steady state: the last {:.2} s (whole \
-         wave periods). The simulated hull's static trim at full stroke is {:.2}°: a desired \
-         trim below it is out of the interceptor's reach.",
+         t = 0 for {:.0} s; the hull has {effects}. Steady state: the last {:.2} s{}. The \
+         simulated hull's static trim at full stroke is {:.2}°: a desired trim below it is out \
+         of the interceptor's reach, marked unreachable and left out of the verdict.",
         retracted_deg,
         d.trim_s,
         steady_window(&water, d.steady_s)? as f64 * DT_S,
+        if water == Water::Calm {
+            ""
+        } else {
+            " (whole wave periods)"
+        },
         full_stroke_deg
     ));
     let mut rows = Vec::new();
@@ -913,7 +1209,7 @@ fn trim_study(
             ("smc", ControllerConfig::SlidingMode(smc)),
         ] {
             let mut hull = water.hull(false)?;
-            let name = format!("trim_{law}_{desired_deg:.0}deg");
+            let name = format!("trim_{tag}_{law}_{desired_deg:.0}deg");
             let samples = rig.run(
                 study,
                 &name,
@@ -930,9 +1226,10 @@ fn trim_study(
             desired_deg,
             pid: steady_state(&runs[0], window, desired_deg, dac),
             smc: steady_state(&runs[1], window, desired_deg, dac),
+            reachable: desired_deg >= full_stroke_deg,
         };
         study.note(&format!(
-            "trim {desired_deg}°: PID {:.3}° ({:.2} %), SMC {:.3}° ({:.2} %)",
+            "trim {desired_deg}° ({tag}): PID {:.3}° ({:.2} %), SMC {:.3}° ({:.2} %)",
             row.pid.mean_deg, row.pid.error_pct, row.smc.mean_deg, row.smc.error_pct
         ));
         rows.push(row);
@@ -966,14 +1263,28 @@ fn trim_study(
         .iter()
         .zip(PAPER_TRIM)
         .map(|(r, (_, pp, pe, sp, se))| {
+            let desired = if r.reachable {
+                format!("{:.0}°", r.desired_deg)
+            } else {
+                format!("{:.0}° (unreachable)", r.desired_deg)
+            };
+            let paper = |trim: f64, error: f64| match water {
+                Water::Calm => format!("{trim:.2}° ({error:.1} %)"),
+                _ => "—".into(),
+            };
             vec![
-                format!("{:.0}°", r.desired_deg),
+                desired,
                 format!("{:.3}° ({:.2} %)", r.pid.mean_deg, r.pid.error_pct),
                 format!("{:.3}° ({:.2} %)", r.smc.mean_deg, r.smc.error_pct),
                 format!("{:.3}°", r.pid.mean_abs_error_deg),
                 format!("{:.3}°", r.smc.mean_abs_error_deg),
-                format!("{pp:.2}° ({pe:.1} %)"),
-                format!("{sp:.2}° ({se:.1} %)"),
+                format!(
+                    "{:.0} / {:.0} %",
+                    100.0 * r.pid.full_stroke_share,
+                    100.0 * r.smc.full_stroke_share
+                ),
+                paper(pp, pe),
+                paper(sp, se),
             ]
         })
         .collect();
@@ -984,32 +1295,35 @@ fn trim_study(
             "SMC steady trim (error)",
             "PID mean |error|",
             "SMC mean |error|",
+            "full stroke PID / SMC",
             "paper PID",
             "paper SMC",
         ],
         &table,
     );
-    study.paragraph(
+    study.paragraph(&format!(
         "Steady trim: the mean over the window, its error relative to the desired trim (the \
-         seed's figure); mean |error|: the waves' share included. CSV: \
-         `runs/trim_{pid,smc}_{3,4,5}deg.csv` (y0 pitch, rad).",
-    );
+         seed's figure); mean |error|: the noise's (and waves') share included; full stroke: the \
+         share of the window the drive is saturated. CSV: \
+         `runs/trim_{tag}_{{pid,smc}}_{{3,4,5}}deg.csv` (y0 pitch, rad)."
+    ));
     study.paragraph(&trim_verdict(&rows, full_stroke_deg));
     study.plot(
-        "trim_pid_smc.svg",
-        "Trim to 3, 4 and 5° in waves: PID vs SMC",
+        &format!("trim_{tag}_pid_smc.svg"),
+        &format!("Trim to 3, 4 and 5° ({tag}): PID vs SMC"),
         &panels,
     )?;
     Ok(rows)
 }
 
 /// The seed's claim on the trim table — sliding mode's steady-state error below PID's — judged
-/// row by row; `full_stroke_deg` is the hull's static trim at full stroke (the reach).
+/// row by row over the reachable set points; `full_stroke_deg` is the hull's static trim at full
+/// stroke (the reach).
 fn trim_verdict(rows: &[TrimRow], full_stroke_deg: f64) -> String {
     let list = |pick: &dyn Fn(&TrimRow) -> bool| -> String {
         let v: Vec<String> = rows
             .iter()
-            .filter(|r| pick(r))
+            .filter(|r| r.reachable && pick(r))
             .map(|r| format!("{:.0}°", r.desired_deg))
             .collect();
         v.join(", ")
@@ -1018,18 +1332,20 @@ fn trim_verdict(rows: &[TrimRow], full_stroke_deg: f64) -> String {
         list(&|r| r.smc.error_pct < r.pid.error_pct),
         list(&|r| r.smc.error_pct >= r.pid.error_pct),
     );
-    let mut text =
-        String::from("The seed's claim, sliding mode's steady-state trim error below PID's: ");
+    let mut text = String::from(
+        "The seed's claim, sliding mode's steady-state trim error below PID's (reachable set \
+         points): ",
+    );
     text.push_str(&match (holds.is_empty(), fails.is_empty()) {
-        (false, true) => format!("holds at every desired trim ({holds})."),
-        (true, _) => format!("not reproduced ({fails})."),
+        (true, true) => "no reachable set point.".to_string(),
+        (false, true) => format!("holds at every reachable trim ({holds})."),
+        (true, false) => format!("not reproduced ({fails})."),
         (false, false) => format!("holds at {holds}; not reproduced at {fails}."),
     });
-    for r in rows.iter().filter(|r| r.desired_deg < full_stroke_deg) {
+    for r in rows.iter().filter(|r| !r.reachable) {
         text.push_str(&format!(
-            " At {:.0}°, below the full-stroke trim of {full_stroke_deg:.2}°, neither law can \
-             reach the target: sliding mode holds full stroke for {:.0} % of the window, PID \
-             (its proportional and derivative terms following the waves) for {:.0} %.",
+            " {:.0}° is unreachable (below the full-stroke trim of {full_stroke_deg:.2}°) and not \
+             counted: sliding mode holds full stroke for {:.0} % of the window, PID for {:.0} %.",
             r.desired_deg,
             100.0 * r.smc.full_stroke_share,
             100.0 * r.pid.full_stroke_share
@@ -1037,7 +1353,7 @@ fn trim_verdict(rows: &[TrimRow], full_stroke_deg: f64) -> String {
     }
     let within = rows
         .iter()
-        .filter(|r| r.desired_deg >= full_stroke_deg)
+        .filter(|r| r.reachable)
         .fold(0.0f64, |w, r| w.max(r.pid.error_pct).max(r.smc.error_pct));
     if !fails.is_empty() {
         let paper = PAPER_TRIM.map(|row| row.2);
