@@ -9,7 +9,8 @@ use plantlab_hil::plant::PlantSpec;
 use plantlab_hil::session::FirmwareChoice;
 use plantlab_host::diagnose::nominal::DiscreteTf;
 use plantlab_host::reproduce::piezo_stage::{
-    self, loop_ultimate_point, Control, IdentifiedAxis, Trajectory, CONTROL_DT_S,
+    self, loop_ultimate_point, Control, IdentifiedAxis, Trajectory, ALPHA_BOUNDS,
+    BETA_BOUNDS_PER_V, CONTROL_DT_S,
 };
 use plantlab_host::reproduce::{self, Seed, StudyOptions};
 use plantlab_host::tuning::ultimate_point;
@@ -54,6 +55,28 @@ fn shortened_study_shows_feedforward_plus_pi_beating_feedforward_alone() {
         pi.contour_rms_m.unwrap() < 0.5 * ff.contour_rms_m.unwrap(),
         "{ff:?} {pi:?}"
     );
+
+    // Without creep feedforward alone drifts no more; the contour error left to it is the
+    // model's own (its gain, identified on the creeping stage), which the PI still takes out.
+    let no_creep = |control: Control| {
+        f.tracking_no_creep
+            .iter()
+            .find(|r| r.trajectory == Trajectory::Contour && r.control == control)
+            .unwrap()
+    };
+    let (ff_still, pi_still) = (
+        no_creep(Control::Feedforward),
+        no_creep(Control::FeedforwardPi),
+    );
+    assert!(
+        pi_still.contour_rms_m.unwrap() < ff_still.contour_rms_m.unwrap(),
+        "{ff_still:?} {pi_still:?}"
+    );
+    assert_eq!(f.tracking_no_creep.len(), f.tracking.len());
+
+    // Fairness: the PSO bounds hold the seed's identified set (α = 0.92, β = 0.102 /V).
+    assert!((ALPHA_BOUNDS.0..=ALPHA_BOUNDS.1).contains(&0.92));
+    assert!((BETA_BOUNDS_PER_V.0..=BETA_BOUNDS_PER_V.1).contains(&0.102));
 
     // The identification lands near the simulated stage (creep and crosstalk bias it a little).
     let truth = StageModel::seed1();

@@ -15,7 +15,9 @@
 //!    Ziegler–Nichols rules. The stage's incremental gain is at most `g` (where the hysteresis
 //!    saturates), so this is the loop's most demanding operating point.
 //! 3. The four trajectories with the identified model in the firmware's inverse, once with the
-//!    PI gains zero (feedforward alone) and once with the ZN gains (feedforward + PI).
+//!    PI gains zero (feedforward alone) and once with the ZN gains (feedforward + PI), judged by
+//!    the ratio of their RMS errors over the same run; then again on the stage without creep,
+//!    where feedforward alone has no drift to leave uncorrected.
 //! 4. Sim-to-real: a voltage staircase on the "real" stage, its drive passed through the
 //!    identified Bouc–Wen model (so the hysteresis the design model knows is taken out), judged
 //!    against the identified linear part as the nominal transfer function.
@@ -302,8 +304,11 @@ pub struct Findings {
     pub axes: Vec<IdentifiedAxis>,
     /// The PI tuning of X and Y.
     pub tuning: Vec<AxisTuning>,
-    /// Every trajectory with either controller.
+    /// Every trajectory with either controller, on the "real" stage (with creep).
     pub tracking: Vec<TrackingResult>,
+    /// The same runs on the stage without creep (the same laws): feedforward alone then has no
+    /// drift to leave uncorrected.
+    pub tracking_no_creep: Vec<TrackingResult>,
     /// The sim-to-real verdict (an effect name).
     pub sim_to_real_verdict: String,
     /// Held-out gap reduction of the verdict, 0..1.
@@ -342,9 +347,12 @@ fn both_runs(
     ))
 }
 
-/// FF + PI must have at most this fraction of the RMS error of feedforward alone on the ramp,
-/// the sinusoid and the contour.
-pub const PAPER_RESULT_RATIO: f64 = 0.5;
+/// FF + PI must have less than this fraction of the RMS error of feedforward alone on the ramp,
+/// the sinusoid and the contour, both over the same run: 1, FF + PI better at all (the seed's
+/// own ratio on X, 0.0764/0.139 = 0.55, is its measured improvement, not a margin).
+pub const PAPER_RESULT_RATIO: f64 = 1.0;
+/// The seed's FF + PI / FF RMS ratio on its X sinusoid (0.0764 µm / 0.139 µm).
+pub const PAPER_X_RATIO: f64 = 0.0764 / 0.139;
 /// FF + PI must end the step within this mean |error|, in m (the seed: zero steady-state error;
 /// here the PI trails the creep's drift by its rate over the integral gain, some 0.05 µm).
 pub const STEP_SETTLED_M: f64 = 0.1e-6;
@@ -379,10 +387,10 @@ pub fn paper_result_failures(tracking: &[TrackingResult]) -> Vec<String> {
                 }),
                 _ => (pi_rms >= PAPER_RESULT_RATIO * ff_rms).then(|| {
                     format!(
-                        "FF + PI RMS {:.4} µm is not below {PAPER_RESULT_RATIO} × FF alone \
-                             {:.4} µm",
+                        "FF + PI RMS {:.4} µm is not below FF alone's {:.4} µm (ratio {:.3})",
                         pi_rms * 1e6,
-                        ff_rms * 1e6
+                        ff_rms * 1e6,
+                        pi_rms / ff_rms
                     )
                 }),
             };
@@ -392,6 +400,29 @@ pub fn paper_result_failures(tracking: &[TrackingResult]) -> Vec<String> {
         }
     }
     failures
+}
+
+/// The seed's result judged on `tracking` (on the stage `stage` names), in words: the ratio test
+/// of [`paper_result_failures`], the step decided on its final error (the seed's steady-state
+/// figure) with its RMS told beside.
+fn tracking_verdict(tracking: &[TrackingResult], stage: &str) -> String {
+    let failures = paper_result_failures(tracking);
+    if failures.is_empty() {
+        format!(
+            "**The seed's result holds {stage}**: feedforward + PI tracks the ramp, the sinusoid \
+             and the contour with a lower RMS error than feedforward alone over the same run, on \
+             both axes (the ratios above; the seed's on its X sinusoid is {PAPER_X_RATIO:.2}), \
+             and ends the step within {:.2} µm (the seed: zero steady-state error).{}",
+            STEP_SETTLED_M * 1e6,
+            step_rms_note(tracking)
+        )
+    } else {
+        format!(
+            "**The seed's result does not hold {stage}**: {}.{}",
+            failures.join("; "),
+            step_rms_note(tracking)
+        )
+    }
 }
 
 /// What the step's RMS says of the PI (its overshoot against what it corrects), per axis.
@@ -406,10 +437,11 @@ fn step_rms_note(tracking: &[TrackingResult]) -> String {
         .map(|(_, name)| *name)
         .collect();
     if worse.is_empty() {
-        " FF + PI also has the smaller RMS on the step.".into()
+        " On the step's RMS as well FF + PI is the lower.".into()
     } else {
         format!(
-            " On the step's RMS (axis {}) the PI's overshoot weighs more than what it corrects.",
+            " On the step's RMS (axis {}) FF + PI is the higher: the PI's overshoot weighs more \
+             than what it corrects; the verdict takes the final error, the seed's figure.",
             worse.join(", ")
         )
     }
@@ -472,13 +504,20 @@ pub fn real_stage() -> StageModel {
 }
 
 fn effects_text(p: &StageModel) -> String {
-    let creep = p.effects.creep.as_ref().map_or(String::new(), |c| {
-        format!("creep(per_decade={}, tau_s={:?})", c.per_decade, c.tau_s)
-    });
-    format!(
-        "{creep}, sensor_noise(rms={REAL_EXTRA_NOISE_M:e} m on top of the sensor's {:e} m)",
+    let creep = p
+        .effects
+        .creep
+        .as_ref()
+        .map(|c| format!("creep(per_decade={}, tau_s={:?})", c.per_decade, c.tau_s));
+    let noise = format!(
+        "sensor_noise(rms={REAL_EXTRA_NOISE_M:e} m on top of the sensor's {:e} m)",
         p.sensor.noise_rms
-    )
+    );
+    creep
+        .into_iter()
+        .chain([noise])
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The firmware law with the given model and gains on both axes.
@@ -603,6 +642,13 @@ fn budgets(length: Length) -> [Budget; 2] {
     }
 }
 
+/// PSO bounds of α (dimensionless): the whole range of a hysteretic share, so that the seed's
+/// identified α = 0.92 lies inside.
+pub const ALPHA_BOUNDS: (f64, f64) = (0.0, 1.0);
+/// PSO bounds of β, in 1/V: up to 0.2 /V (a loop that saturates within 5 V), twice the seed's
+/// identified β = 0.102 /V.
+pub const BETA_BOUNDS_PER_V: (f64, f64) = (1e-3, 0.2);
+
 /// PSO, then Nelder–Mead, of `cost` over `bounds` with `budget`.
 fn search(
     bounds: &Bounds,
@@ -639,8 +685,8 @@ fn identify_axis(
 ) -> anyhow::Result<(IdentifiedAxis, [Optimum; 2])> {
     let hysteresis = Bounds::new([
         ("gain_m_per_v", 0.5e-6, 1.5e-6),
-        ("alpha", 0.0, 0.9),
-        ("beta_per_v", 1e-3, 0.05),
+        ("alpha", ALPHA_BOUNDS.0, ALPHA_BOUNDS.1),
+        ("beta_per_v", BETA_BOUNDS_PER_V.0, BETA_BOUNDS_PER_V.1),
         ("gamma_per_v", -0.01, 0.01),
     ])?;
     let simulate = |x: &[f64], n: usize| -> Option<Vec<f64>> {
@@ -718,6 +764,49 @@ fn um(v: f64) -> String {
 
 fn sci(v: f64) -> String {
     format!("{v:.4e}")
+}
+
+/// The report's Fidelity table.
+fn fidelity(study: &mut Study) {
+    use super::Fidelity::{AsWritten, Missing, Substituted};
+    study.fidelity(&[
+        (
+            "AFM XY stage (two flexure amplifiers on piezo stacks)",
+            Substituted,
+            "plantlab's seed-1 stage, with creep and extra sensor noise as the \"real\" rig",
+        ),
+        (
+            "Bouc–Wen model (n = 1) identified by PSO on 2 Hz cycles",
+            AsWritten,
+            "",
+        ),
+        (
+            "the identified set d = 1.62e-7, α = 0.92, β = 0.102, γ = 0.0014",
+            Substituted,
+            "inside the PSO bounds, but the record is of the simulated stage (α 0.42, β 0.0102)",
+        ),
+        ("inverse Bouc–Wen feedforward + ZN-tuned PI", AsWritten, ""),
+        (
+            "Ku, Tu of the rig",
+            Substituted,
+            "not legible: the sampled loop's own ultimate point",
+        ),
+        (
+            "step, ramp, sinusoid, contour; RMS error FF vs FF + PI",
+            AsWritten,
+            "plus the same runs on the stage without creep (an extra)",
+        ),
+        (
+            "125 kHz acquisition",
+            Substituted,
+            "5 kHz identification, 10 kHz control",
+        ),
+        (
+            "the paper's Y cells (FF 0.00125 µm below FF + PI 0.0265 µm)",
+            Missing,
+            "against its own text; shown, not judged",
+        ),
+    ]);
 }
 
 /// Run the Seed 1 study into `study`.
@@ -870,6 +959,20 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
         ],
         &rows,
     );
+    study.paragraph(&format!(
+        "PSO bounds: gain 0.5e-6–1.5e-6 m/V, α {}–{}, β {}–{} /V, γ ±0.01 /V; they hold the \
+         seed's legible set (g = 5.6 × 1.62e-7 = 9.07e-7 m/V, α = 0.92, β = 0.102, γ = 0.0014), \
+         so the search could land there. It lands at α = {:.3}, β = {:.4} /V (X) and α = {:.3}, \
+         β = {:.4} /V (Y): the record is of the simulated stage, whose own set it finds.",
+        ALPHA_BOUNDS.0,
+        ALPHA_BOUNDS.1,
+        BETA_BOUNDS_PER_V.0,
+        BETA_BOUNDS_PER_V.1,
+        axes[0].alpha,
+        axes[0].beta_per_v,
+        axes[1].alpha,
+        axes[1].beta_per_v
+    ));
     study.write_file(
         "identified_stage.toml",
         identified_stage_toml(&axes[0], &axes[1])?.as_bytes(),
@@ -1035,51 +1138,69 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
         );
         study.write_file(file, text.as_bytes())?;
     }
+    let mut no_creep = real.clone();
+    no_creep.effects.creep = None;
+    let no_creep_effects = effects_text(&no_creep);
+    let no_creep_spec = PlantSpec::PiezoStage(no_creep);
     let mut tracking = Vec::new();
+    let mut tracking_no_creep = Vec::new();
     let mut runs: Vec<(Trajectory, Control, Vec<Sample>)> = Vec::new();
-    for trajectory in Trajectory::ALL {
-        let duration = trajectory.duration_s(length);
-        for control in [Control::Feedforward, Control::FeedforwardPi] {
-            let name = format!("{}_{}", trajectory.name(), control.name().replace('+', "_"));
-            study.note(&format!("tracking: {name}"));
-            let mut plant = spec.build()?;
-            let reference = |t: f64, r: &mut [f64]| trajectory.reference(t, duration, r);
-            let (samples, stats) = hil_run(
-                study,
-                &mut session,
-                &law(control),
-                &mut *plant,
-                &reference,
-                CONTROL_DT_S,
-                duration,
-            )?;
-            study.run_csv(
-                &format!("{name}.csv"),
-                meta(&name, CONTROL_DT_S),
-                2,
-                2,
-                &samples,
-                &stats,
-            )?;
-            let e = axis_errors(&samples, 2);
-            let contour_rms_m = (trajectory == Trajectory::Contour).then(|| {
-                let on_circle: Vec<f64> = samples
-                    .iter()
-                    .filter(|s| s.t >= CONTOUR_APPROACH_S)
-                    .map(|s| (s.r[0] - s.y[0]).hypot(s.r[1] - s.y[1]))
-                    .collect();
-                (on_circle.iter().map(|d| d * d).sum::<f64>() / on_circle.len().max(1) as f64)
-                    .sqrt()
-            });
-            tracking.push(TrackingResult {
-                trajectory,
-                control,
-                rms_m: [e[0].rms_m, e[1].rms_m],
-                max_m: [e[0].max_m, e[1].max_m],
-                final_m: [e[0].final_m, e[1].final_m],
-                contour_rms_m,
-            });
-            runs.push((trajectory, control, samples));
+    for (with_creep, stage) in [(true, &spec), (false, &no_creep_spec)] {
+        for trajectory in Trajectory::ALL {
+            let duration = trajectory.duration_s(length);
+            for control in [Control::Feedforward, Control::FeedforwardPi] {
+                let name = format!(
+                    "{}_{}{}",
+                    trajectory.name(),
+                    control.name().replace('+', "_"),
+                    if with_creep { "" } else { "_no_creep" }
+                );
+                study.note(&format!("tracking: {name}"));
+                let mut plant = stage.build()?;
+                let reference = |t: f64, r: &mut [f64]| trajectory.reference(t, duration, r);
+                let (samples, stats) = hil_run(
+                    study,
+                    &mut session,
+                    &law(control),
+                    &mut *plant,
+                    &reference,
+                    CONTROL_DT_S,
+                    duration,
+                )?;
+                let run_meta = if with_creep {
+                    meta(&name, CONTROL_DT_S)
+                } else {
+                    RunMeta {
+                        effects: no_creep_effects.clone(),
+                        ..meta(&name, CONTROL_DT_S)
+                    }
+                };
+                study.run_csv(&format!("{name}.csv"), run_meta, 2, 2, &samples, &stats)?;
+                let e = axis_errors(&samples, 2);
+                let contour_rms_m = (trajectory == Trajectory::Contour).then(|| {
+                    let on_circle: Vec<f64> = samples
+                        .iter()
+                        .filter(|s| s.t >= CONTOUR_APPROACH_S)
+                        .map(|s| (s.r[0] - s.y[0]).hypot(s.r[1] - s.y[1]))
+                        .collect();
+                    (on_circle.iter().map(|d| d * d).sum::<f64>() / on_circle.len().max(1) as f64)
+                        .sqrt()
+                });
+                let result = TrackingResult {
+                    trajectory,
+                    control,
+                    rms_m: [e[0].rms_m, e[1].rms_m],
+                    max_m: [e[0].max_m, e[1].max_m],
+                    final_m: [e[0].final_m, e[1].final_m],
+                    contour_rms_m,
+                };
+                if with_creep {
+                    tracking.push(result);
+                    runs.push((trajectory, control, samples));
+                } else {
+                    tracking_no_creep.push(result);
+                }
+            }
         }
     }
     let paper_rms = |t: Trajectory, axis: usize, c: Control| -> &'static str {
@@ -1091,24 +1212,32 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
             _ => "—",
         }
     };
-    let mut rows = Vec::new();
-    for trajectory in Trajectory::ALL {
-        let Some((ff, pi)) = both_runs(&tracking, trajectory) else {
-            continue;
-        };
-        for axis in 0..2 {
-            rows.push(vec![
-                trajectory.name().into(),
-                ["X", "Y"][axis].into(),
-                um(ff.rms_m[axis]),
-                um(pi.rms_m[axis]),
-                paper_rms(trajectory, axis, Control::Feedforward).into(),
-                paper_rms(trajectory, axis, Control::FeedforwardPi).into(),
-                um(ff.final_m[axis]),
-                um(pi.final_m[axis]),
-            ]);
+    let rows_of = |tracking: &[TrackingResult], paper: bool| -> Vec<Vec<String>> {
+        let mut rows = Vec::new();
+        for trajectory in Trajectory::ALL {
+            let Some((ff, pi)) = both_runs(tracking, trajectory) else {
+                continue;
+            };
+            for axis in 0..2 {
+                let mut row = vec![
+                    trajectory.name().into(),
+                    ["X", "Y"][axis].into(),
+                    um(ff.rms_m[axis]),
+                    um(pi.rms_m[axis]),
+                    format!("{:.3}", pi.rms_m[axis] / ff.rms_m[axis]),
+                ];
+                if paper {
+                    row.push(paper_rms(trajectory, axis, Control::Feedforward).into());
+                    row.push(paper_rms(trajectory, axis, Control::FeedforwardPi).into());
+                }
+                row.push(um(ff.final_m[axis]));
+                row.push(um(pi.final_m[axis]));
+                rows.push(row);
+            }
         }
-    }
+        rows
+    };
+    let rows = rows_of(&tracking, true);
     study.paragraph(&format!(
         "Each trajectory with the identified model in the firmware's inverse (PI gains zero: \
          feedforward alone) and with the ZN PI added, at {:.0} kHz, from rest. RMS over the whole \
@@ -1127,6 +1256,7 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
             "axis",
             "FF RMS (µm)",
             "FF + PI RMS (µm)",
+            "FF + PI / FF",
             "paper FF (µm)",
             "paper FF + PI (µm)",
             "FF final (µm)",
@@ -1146,23 +1276,39 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
          {}. The paper gives no number for its contour.",
         contour.join(", ")
     ));
-    let failures = paper_result_failures(&tracking);
-    study.paragraph(&if failures.is_empty() {
-        format!(
-            "**The seed's result holds**: feedforward + PI tracks the ramp, the sinusoid and the \
-             contour with less than {PAPER_RESULT_RATIO} × the RMS error of feedforward alone on \
-             both axes (feedforward alone leaves the creep and the model's error uncorrected), \
-             and ends the step within {:.2} µm (the seed: zero steady-state error; the PI trails \
-             the creep's drift).{}",
-            STEP_SETTLED_M * 1e6,
-            step_rms_note(&tracking)
-        )
-    } else {
-        format!(
-            "**The seed's result does not hold here**: {}.",
-            failures.join("; ")
-        )
-    });
+    study.paragraph(&tracking_verdict(
+        &tracking,
+        "on the \"real\" stage (creep)",
+    ));
+    study.paragraph(&format!(
+        "The \"real\" stage creeps and feedforward alone has no integral action, so on it the \
+         PI's win is built in. The same laws on the stage without creep ({no_creep_effects}):"
+    ));
+    study.table(
+        &[
+            "trajectory",
+            "axis",
+            "FF RMS (µm)",
+            "FF + PI RMS (µm)",
+            "FF + PI / FF",
+            "FF final (µm)",
+            "FF + PI final (µm)",
+        ],
+        &rows_of(&tracking_no_creep, false),
+    );
+    study.paragraph(&tracking_verdict(
+        &tracking_no_creep,
+        "on the stage without creep",
+    ));
+    let true_gain = StageModel::seed1().gain_m_per_v();
+    study.paragraph(&format!(
+        "Without creep feedforward alone is not the better for it: the model was identified on \
+         the creeping stage, whose slow rise reads as gain (identified {:+.1} % on X, {:+.1} % \
+         on Y against the stage's own), and the inverse now overshoots by that share; the PI \
+         takes it out.",
+        100.0 * (axes[0].gain_m_per_v / true_gain - 1.0),
+        100.0 * (axes[1].gain_m_per_v / true_gain - 1.0)
+    ));
     for trajectory in Trajectory::ALL {
         let cases: Vec<&(Trajectory, Control, Vec<Sample>)> =
             runs.iter().filter(|r| r.0 == trajectory).collect();
@@ -1315,10 +1461,12 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Findings> {
         .map(|c| (c.effect.clone(), c.reduction))
         .collect();
     study.paragraph(&creep_verdict_text(&d.verdict.effect, &candidates));
+    fidelity(study);
     let findings = Findings {
         axes,
         tuning,
         tracking,
+        tracking_no_creep,
         sim_to_real_verdict: d.verdict.effect.clone(),
         sim_to_real_reduction: d.verdict.reduction,
         sim_to_real_candidates: candidates,
