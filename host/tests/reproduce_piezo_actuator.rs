@@ -65,7 +65,8 @@ fn shortened_study_gives_the_papers_shape() {
     );
 
     // Table 6: the hysteresis feedforward with feedback beats PID alone at every frequency by a
-    // margin, GA-BP fuzzy PID and BP feedforward + PID tie, and all feedback beats open loop.
+    // margin, GA-BP fuzzy PID and BP feedforward + PID (an extra row) tie, and all feedback
+    // beats open loop.
     let row = |name: &str| {
         f.tracking
             .iter()
@@ -83,6 +84,13 @@ fn shortened_study_gives_the_papers_shape() {
         assert!(bp[j] < 0.8 * pid[j], "{hz} Hz: {bp:?} vs PID {pid:?}");
         assert!(best[j] < 1.2 * bp[j], "{hz} Hz: {best:?} vs BP {bp:?}");
         assert!(pid[j] < 0.5 * open[j], "{hz} Hz: {pid:?} vs open {open:?}");
+    }
+    // The seed's "BP feedforward" row is the BP inverse alone, open loop: it takes out part of
+    // the hysteresis (below uncontrolled) but, without feedback, not the creep and the drift.
+    let ff = row("BP feedforward");
+    eprintln!("MAE 1/2/3 Hz: BP feedforward alone {ff:?}");
+    for j in 0..3 {
+        assert!(ff[j] < open[j] && ff[j] > bp[j], "{} Hz: {ff:?}", j + 1);
     }
     // The error grows with frequency, as in the seed's table.
     assert!(best[0] < best[2], "{best:?}");

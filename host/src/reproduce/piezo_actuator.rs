@@ -733,6 +733,26 @@ fn hysteresis_models(
             "not reproduced: the networks do not clearly beat the PI model on this record."
         }
     ));
+    let (bp, ga_bp) = (&result.scores[1], &result.scores[2]);
+    let verdict = |ga: f64, plain: f64| {
+        if ga < plain {
+            "holds"
+        } else {
+            "**not reproduced**"
+        }
+    };
+    study.paragraph(&format!(
+        "The seed's claim, GA-BP better than BP (its RMSE 0.1698 against 0.1736 µm): one step \
+         ahead {} (GA-BP {:.4} against BP {:.4} µm RMSE), in free run {} ({:.4} against {:.4} \
+         µm). One training seed ({}); the seed averages 30 runs.",
+        verdict(ga_bp.holdout.rmse, bp.holdout.rmse),
+        ga_bp.holdout.rmse,
+        bp.holdout.rmse,
+        verdict(ga_bp.holdout_free_run.rmse, bp.holdout_free_run.rmse),
+        ga_bp.holdout_free_run.rmse,
+        bp.holdout_free_run.rmse,
+        study.opts.seed
+    ));
     let (u, y, runs) = &result.curves;
     let held = result.samples.0..u.len();
     let loop_curve = |label: &str, k: usize, v: &[f64]| Curve {
@@ -984,13 +1004,16 @@ fn tracking(
     study.note("step 4: sinusoid tracking at 1, 2, 3 Hz");
     let periods = if short { 2 } else { 4 };
     let u_max = PiezoActuatorParams::seed5().u_max_v;
+    // The seed's four rows as written (its "BP feedforward" is the BP model's inverse alone),
+    // then the study's combination as an extra.
     let names = [
         "uncontrolled",
         "PID",
-        "BP feedforward + PID",
+        "BP feedforward",
         "GA-BP feedforward + fuzzy PID",
+        "BP feedforward + PID",
     ];
-    let mut mae = [[0.0; 3]; 4];
+    let mut mae = [[0.0; 3]; 5];
     let mut panels = Vec::new();
     for (j, &f) in TRACKING_HZ.iter().enumerate() {
         let reference = sinusoid(f);
@@ -1009,11 +1032,12 @@ fn tracking(
         let static_inverse: Vec<f64> = (0..n)
             .map(|k| (reference(k as f64 * DT_S) / models.gain_m_per_v).clamp(0.0, u_max))
             .collect();
-        let cases: [(&ControllerConfig, Vec<f64>); 4] = [
+        let cases: [(&ControllerConfig, Vec<f64>); 5] = [
             (&ControllerConfig::Off, static_inverse),
             (&laws.pid_alone, vec![0.0; n]),
-            (&laws.pid_corrector, inverse(&models.bp)),
+            (&ControllerConfig::Off, inverse(&models.bp)),
             (&laws.fuzzy, inverse(&models.ga_bp)),
+            (&laws.pid_corrector, inverse(&models.bp)),
         ];
         let mut curves = Vec::new();
         for (i, (law, ff)) in cases.iter().enumerate() {
@@ -1021,7 +1045,13 @@ fn tracking(
             let file = format!(
                 "track_{}hz_{}",
                 f,
-                ["open_loop", "pid", "bp_ff_pid", "ga_bp_ff_fuzzy_pid"][i]
+                [
+                    "open_loop",
+                    "pid",
+                    "bp_ff",
+                    "ga_bp_ff_fuzzy_pid",
+                    "bp_ff_pid"
+                ][i]
             );
             let run = bench.run(study, &file, effects, law, &mut *plant, ff, &reference)?;
             mae[i][j] = run.mean_abs_error(scored_from);
@@ -1051,21 +1081,26 @@ fn tracking(
         "The reference `150 + 115·(1 − cos 2πft)` µm on the \"real\" actuator, led in from \
          rest to 150 µm over the first period (the valleys stay above the ≈ 120 µm the actuator \
          keeps at 0 V after a large cycle), {periods} periods in all; the mean |r − y| over all \
-         but the first. \"Uncontrolled\" drives \
-         `r/k` open loop, `k` = {:.3} µm/V the least-squares gain of the hysteresis record; \"BP feedforward + PID\" adds the inverse of \
-         the BP model to the PID's correction, \"GA-BP feedforward + fuzzy PID\" the inverse of the \
-         GA-BP model to the fuzzy PID's (the seed's \"GA-BP fuzzy PID\"). The inverse solves the \
-         model for the drive at each network step T, assuming the output tracks.",
+         but the first. The seed's four rows as written: \"uncontrolled\" drives `r/k` open \
+         loop, `k` = {:.3} µm/V the least-squares gain of the hysteresis record; \"BP \
+         feedforward\" drives the inverse of the BP model open loop (no PID); \"GA-BP \
+         feedforward + fuzzy PID\" adds the inverse of the GA-BP model to the fuzzy PID's \
+         correction (the seed's \"GA-BP fuzzy PID\"). Extra, not in the seed's table: \"BP \
+         feedforward + PID\", the BP inverse added to the PID's correction. The inverse solves \
+         the model for the drive at each network step T, assuming the output tracks.",
         models.gain_m_per_v * 1e6
     ));
     let rows: Vec<Vec<String>> = names
         .iter()
         .zip(&mae)
-        .zip(PAPER_TABLE6)
-        .map(|((name, m), (_, paper))| {
+        .enumerate()
+        .map(|(i, (name, m))| {
             let mut row = vec![(*name).to_string()];
             row.extend(m.iter().map(|v| format!("{:.4}", v * 1e6)));
-            row.extend(paper.iter().map(|v| format!("{v:.4}")));
+            match PAPER_TABLE6.get(i) {
+                Some((_, paper)) => row.extend(paper.iter().map(|v| format!("{v:.4}"))),
+                None => row.extend(["—"; 3].map(String::from)),
+            }
             row
         })
         .collect();
@@ -1082,6 +1117,7 @@ fn tracking(
         &rows,
     );
     let best = mae[3];
+    // The seed's claim is over its own rows (the first four).
     let lowest: Vec<String> = TRACKING_HZ
         .iter()
         .enumerate()
@@ -1089,11 +1125,17 @@ fn tracking(
         .map(|(_, f)| format!("{f} Hz"))
         .collect();
     let vs_pid = (0..3)
-        .map(|j| mae[2][j].max(best[j]) / mae[1][j])
+        .map(|j| mae[4][j].max(best[j]) / mae[1][j])
         .fold(0.0, f64::max);
+    let ff_vs_pid: Vec<String> = (0..3)
+        .map(|j| format!("{:.2}", mae[2][j] / mae[1][j]))
+        .collect();
     study.paragraph(&format!(
-        "The hysteresis-model feedforward with feedback cuts the PID's error to at most {:.0} % \
-         at every frequency, as in the seed (for GA-BP). GA-BP fuzzy PID lowest: {}.{}",
+        "BP feedforward alone against PID alone, MAE ratio at 1/2/3 Hz: {} (the seed's: 1.05, \
+         1.02, 0.91). The hysteresis-model feedforward with feedback cuts the PID's error to at \
+         most {:.0} % at every frequency, as in the seed (for GA-BP). The seed's claim, GA-BP \
+         fuzzy PID lowest of its four rows: {}.{}",
+        ff_vs_pid.join(", "),
         100.0 * vs_pid,
         if lowest.is_empty() {
             "at no frequency".to_string()
@@ -1103,9 +1145,7 @@ fn tracking(
         if lowest.len() == TRACKING_HZ.len() {
             " The seed's ranking holds at every frequency."
         } else {
-            " Not reproduced at every frequency: the BP feedforward + PID is as good or better \
-             elsewhere — the two networks fit the record about equally, and the fuzzy rules move \
-             the PID's gains by ±30 % only."
+            " Not reproduced at every frequency."
         }
     ));
     study.plot(
