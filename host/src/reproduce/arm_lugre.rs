@@ -382,6 +382,7 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Seed2Outcome> {
     let runs = tracking(study, &mut session, friction, &firmware)?;
     let mcu_cost = step_costs(study, &session, &runs, friction)?;
     let verdict = sim_to_real(study, &mut session, &firmware)?;
+    fidelity(study);
     Ok(Seed2Outcome {
         identified: identified
             .iter()
@@ -1009,6 +1010,44 @@ const REAL_NOISE_RAD: f64 = 5e-5;
 /// speeds; accelerations small enough that joint 2, unpowered, stays stuck in its friction).
 fn joint_reference(t: f64) -> f64 {
     0.4 * (2.0 * PI * 0.2 * t).sin() + 0.15 * (2.0 * PI * 0.53 * t + 1.0).sin()
+}
+
+/// The report's Fidelity table.
+fn fidelity(study: &mut Study) {
+    use super::Fidelity::{AsWritten, Missing, Substituted};
+    study.fidelity(&[
+        (
+            "two-link planar arm (masses and lengths not legible)",
+            Substituted,
+            "a small lab arm, documented in `hil-sim/plants/arm.toml`",
+        ),
+        ("LuGre joint friction", AsWritten, ""),
+        (
+            "identified Fc, Fs, σ2, ωs, σ0, σ1 (Tables 6–7)",
+            Substituted,
+            "read as ωs = 0.005, σ2 = 0.22, which Fig. 5 (±8 rad/s, ±0.15 N·m) contradicts",
+        ),
+        (
+            "CFA and GSO identification, static then dynamic stage",
+            AsWritten,
+            "",
+        ),
+        (
+            "MTJ τ = Jᵀ(Kp·e + Kd·ė) + k·τ(t − Δt)",
+            Substituted,
+            "k scaled by k_max = 0.9 (a leaky integrator), not as written",
+        ),
+        (
+            "TJ, computed torque, adaptive RBF compensator",
+            AsWritten,
+            "",
+        ),
+        (
+            "task-space error plots (Fig. 7)",
+            Missing,
+            "not legible: the ranking is compared",
+        ),
+    ]);
 }
 
 fn sim_to_real(study: &mut Study, session: &mut Session, firmware: &str) -> anyhow::Result<String> {

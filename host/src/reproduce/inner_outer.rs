@@ -968,6 +968,7 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<InnerOuterNumbers> {
         results.push(study_rig(&mut run, rig)?);
     }
     let (real_alone, real_outer, diagnosis) = sim_to_real(&mut run, &all[1], &results[1].arx)?;
+    fidelity(run.study);
     let numbers = InnerOuterNumbers {
         rigs: results.into_iter().map(|r| r.numbers).collect(),
         real_inner_alone: real_alone,
@@ -980,6 +981,45 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<InnerOuterNumbers> {
         serde_json::to_string_pretty(&numbers)?.as_bytes(),
     )?;
     Ok(numbers)
+}
+
+/// The report's Fidelity table.
+fn fidelity(study: &mut Study) {
+    use super::Fidelity::{AsWritten, Substituted};
+    study.fidelity(&[
+        (
+            "inverted pendulum (m = 0.1 kg, L = 0.2 m), inner PD 2 / 0.05, outer PI 0.3 / 11",
+            AsWritten,
+            "",
+        ),
+        (
+            "1-DOF multirotor testbed (1.27e-2 kg·m², T-motor 2213 thrust map)",
+            Substituted,
+            "plantlab's simulated rotor on the paper's inertia and thrust map",
+        ),
+        (
+            "rig inner PD Kp = 8, Kd = 2.62",
+            Substituted,
+            "their PWM units are not legible: the PD is back-computed from the paper's \
+             identified denominator, so that denominator is an input here, not a finding",
+        ),
+        (
+            "ARX by least squares with the Euler map, chirp excitation",
+            AsWritten,
+            "instrumental variables beside it",
+        ),
+        (
+            "identified inner loop 42.96/(s² + 8.8625·s + 33.44)",
+            Substituted,
+            "its denominator is imposed through the PD (above), so it is not a finding here",
+        ),
+        ("outer PI 0.8 / 3.5 on the rig", AsWritten, ""),
+        (
+            "tracking plots of both loops",
+            Substituted,
+            "RMS and steady-state errors (the paper gives plots only)",
+        ),
+    ]);
 }
 
 /// (5) The "real" rig: both controllers on it, then its inner loop diagnosed against the

@@ -452,6 +452,7 @@ fn figures(study: &mut Study) -> anyhow::Result<Figures> {
         short,
     )?;
     let verdict = sim_to_real(study, &mut bench, &rig, &real_effects, short)?;
+    fidelity(study);
     Ok(Figures {
         identified,
         frf_fit,
@@ -990,6 +991,49 @@ fn sinusoid(f_hz: f64) -> impl Fn(f64) -> f64 {
     }
 }
 
+/// The report's Fidelity table.
+fn fidelity(study: &mut Study) {
+    use super::Fidelity::{AsWritten, Missing, Substituted};
+    study.fidelity(&[
+        (
+            "linear piezo actuator with multistage amplification",
+            Substituted,
+            "plantlab's seed-5 actuator, with creep and rate dependence as the \"real\" rig",
+        ),
+        ("G(s) by frequency response", AsWritten, ""),
+        (
+            "PI (play operators), BP and GA-BP hysteresis models (Table 5)",
+            AsWritten,
+            "",
+        ),
+        (
+            "polynomial and MPI models (Table 5)",
+            Missing,
+            "models plantlab does not fit",
+        ),
+        (
+            "30 training runs averaged",
+            Missing,
+            "one training seed per study",
+        ),
+        (
+            "fuzzy self-tuning PID (rules, domains, initial gains)",
+            AsWritten,
+            "",
+        ),
+        (
+            "Table 6 rows: uncontrolled, PID, BP feedforward, GA-BP fuzzy PID",
+            AsWritten,
+            "plus BP feedforward + PID (an extra)",
+        ),
+        (
+            "feedforward on the rig's controller",
+            Substituted,
+            "the inverse runs host-side and is fed to the firmware as a drive offset",
+        ),
+    ]);
+}
+
 /// Step 4: Table 6 on the real actuator.
 #[allow(clippy::too_many_arguments)]
 fn tracking(
@@ -1134,7 +1178,7 @@ fn tracking(
         "BP feedforward alone against PID alone, MAE ratio at 1/2/3 Hz: {} (the seed's: 1.05, \
          1.02, 0.91). The hysteresis-model feedforward with feedback cuts the PID's error to at \
          most {:.0} % at every frequency, as in the seed (for GA-BP). The seed's claim, GA-BP \
-         fuzzy PID lowest of its four rows: {}.{}",
+         fuzzy PID lowest of its four rows: {}.{}{}",
         ff_vs_pid.join(", "),
         100.0 * vs_pid,
         if lowest.is_empty() {
@@ -1146,6 +1190,26 @@ fn tracking(
             " The seed's ranking holds at every frequency."
         } else {
             " Not reproduced at every frequency."
+        },
+        {
+            let below: Vec<String> = TRACKING_HZ
+                .iter()
+                .enumerate()
+                .map(|(j, f)| {
+                    format!(
+                        "{f} Hz {}",
+                        if best[j] < mae[4][j] {
+                            "lower"
+                        } else {
+                            "not lower"
+                        }
+                    )
+                })
+                .collect();
+            format!(
+                " Against the extra BP feedforward + PID, GA-BP fuzzy PID is: {}.",
+                below.join(", ")
+            )
         }
     ));
     study.plot(
