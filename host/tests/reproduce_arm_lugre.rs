@@ -118,7 +118,11 @@ fn shortened_study_identifies_tracks_and_reports_its_own_verdicts() {
 
     // The report states the ranking the figures give, whichever law it is.
     let report = std::fs::read_to_string(&summary.report).unwrap();
-    assert!(report.contains("Table 6") && report.contains("Sim-to-real"));
+    assert!(
+        report.contains("Table 6")
+            && report.contains("Sim-to-real")
+            && report.contains("## Fidelity")
+    );
     let rms = |law| outcome.errors(law).unwrap().rms_distance_m;
     let best = TaskLaw::ALL
         .into_iter()

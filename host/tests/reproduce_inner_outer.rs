@@ -94,7 +94,11 @@ fn shortened_study_gives_the_seed_result_and_writes_the_report() {
     );
 
     let report = std::fs::read_to_string(&summary.report).unwrap();
-    assert!(report.contains("inner–outer (HIL)") && report.contains("Sim-to-real"));
+    assert!(
+        report.contains("inner–outer (HIL)")
+            && report.contains("Sim-to-real")
+            && report.contains("## Fidelity")
+    );
     let (verdict, reduction) = common::sim_to_real_is_consistent(&out, &report);
     assert_eq!(verdict, numbers.verdict);
     assert!((reduction - numbers.verdict_reduction).abs() < 1e-12);

@@ -109,7 +109,11 @@ fn shortened_study_gives_the_papers_shape() {
         assert!(out.join(file).is_file(), "{file} missing");
     }
     let report = std::fs::read_to_string(&summary.report).unwrap();
-    assert!(report.contains("Table 6") && report.contains("Sim-to-real"));
+    assert!(
+        report.contains("Table 6")
+            && report.contains("Sim-to-real")
+            && report.contains("## Fidelity")
+    );
     assert_eq!(
         common::sim_to_real_is_consistent(&out, &report).0,
         f.verdict

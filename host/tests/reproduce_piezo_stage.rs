@@ -195,7 +195,11 @@ fn shortened_study_shows_feedforward_plus_pi_beating_feedforward_alone() {
         let law: ControllerConfig = toml::from_str(&text).unwrap();
         assert!(matches!(law, ControllerConfig::PiezoStage(_)), "{file}");
     }
-    assert!(report.contains("Sim-to-real") && report.contains("Wall time"));
+    assert!(
+        report.contains("Sim-to-real")
+            && report.contains("Wall time")
+            && report.contains("## Fidelity")
+    );
     std::fs::remove_dir_all(&out).unwrap();
 }
 

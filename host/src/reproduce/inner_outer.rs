@@ -47,6 +47,8 @@ const ARX_DECIMATION_RIG: usize = 5;
 const PIVOT_FRICTION_N_M: f64 = 0.01;
 /// The seed's identified inner loop of the rig, `42.96/(s² + 8.8625·s + 33.44)`: `[c, d]`.
 const SEED_RIG_INNER_LOOP: [f64; 2] = [8.8625, 33.44];
+/// The numerator of the seed's identified inner loop of the rig (rad/rad·s²).
+const SEED_RIG_INNER_LOOP_NUMERATOR: f64 = 42.96;
 
 /// Key numbers of one plant's study.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -716,7 +718,7 @@ fn study_rig(run: &mut Runner, rig: &Rig) -> anyhow::Result<RigStudy> {
     let dc = |g: &TransferFunction| g.response(0.0).re;
 
     let ls_tf = least_squares.continuous();
-    let rows = vec![
+    let mut rows = vec![
         vec![
             "true, linearised (no friction, filter or sampling)".into(),
             format_tf(&true_tf),
@@ -755,6 +757,20 @@ fn study_rig(run: &mut Runner, rig: &Rig) -> anyhow::Result<RigStudy> {
         rig.step_rad,
         rig.paper
     ));
+    let paper = TransferFunction {
+        num: vec![SEED_RIG_INNER_LOOP_NUMERATOR],
+        den: vec![1.0, SEED_RIG_INNER_LOOP[0], SEED_RIG_INNER_LOOP[1]],
+    };
+    let on_rig = matches!(kind, Kind::Multirotor);
+    if on_rig {
+        rows.push(vec![
+            "paper, the rig's identified loop".into(),
+            format_tf(&paper),
+            format_roots(&paper.den),
+            format!("{:.3}", dc(&paper)),
+            "—".into(),
+        ]);
+    }
     run.study.table(
         &[
             "inner loop θ/v",
@@ -765,6 +781,19 @@ fn study_rig(run: &mut Runner, rig: &Rig) -> anyhow::Result<RigStudy> {
         ],
         &rows,
     );
+    if on_rig {
+        run.study.paragraph(&format!(
+            "The rig's PD here is back-computed from the seed's identified denominator (its own \
+             gains' PWM units are not legible), so the denominator agrees by construction and is \
+             no finding. The numerator is: the seed's {SEED_RIG_INNER_LOOP_NUMERATOR} gives a \
+             static gain of {:.3}, the identified loop {:.3} (instrumental variables) and {:.3} \
+             (least squares, the seed's method), the true loop {:.3}.",
+            dc(&paper),
+            dc(&identified),
+            dc(&ls_tf),
+            dc(&true_tf)
+        ));
+    }
 
     run.study.plot(
         &format!("{name}_chirp.svg"),
