@@ -47,6 +47,8 @@ const ARX_DECIMATION_RIG: usize = 5;
 const PIVOT_FRICTION_N_M: f64 = 0.01;
 /// The seed's identified inner loop of the rig, `42.96/(s² + 8.8625·s + 33.44)`: `[c, d]`.
 const SEED_RIG_INNER_LOOP: [f64; 2] = [8.8625, 33.44];
+/// The numerator of the seed's identified inner loop of the rig (rad/rad·s²).
+const SEED_RIG_INNER_LOOP_NUMERATOR: f64 = 42.96;
 
 /// Key numbers of one plant's study.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -716,7 +718,7 @@ fn study_rig(run: &mut Runner, rig: &Rig) -> anyhow::Result<RigStudy> {
     let dc = |g: &TransferFunction| g.response(0.0).re;
 
     let ls_tf = least_squares.continuous();
-    let rows = vec![
+    let mut rows = vec![
         vec![
             "true, linearised (no friction, filter or sampling)".into(),
             format_tf(&true_tf),
@@ -755,6 +757,20 @@ fn study_rig(run: &mut Runner, rig: &Rig) -> anyhow::Result<RigStudy> {
         rig.step_rad,
         rig.paper
     ));
+    let paper = TransferFunction {
+        num: vec![SEED_RIG_INNER_LOOP_NUMERATOR],
+        den: vec![1.0, SEED_RIG_INNER_LOOP[0], SEED_RIG_INNER_LOOP[1]],
+    };
+    let on_rig = matches!(kind, Kind::Multirotor);
+    if on_rig {
+        rows.push(vec![
+            "paper, the rig's identified loop".into(),
+            format_tf(&paper),
+            format_roots(&paper.den),
+            format!("{:.3}", dc(&paper)),
+            "—".into(),
+        ]);
+    }
     run.study.table(
         &[
             "inner loop θ/v",
@@ -765,6 +781,19 @@ fn study_rig(run: &mut Runner, rig: &Rig) -> anyhow::Result<RigStudy> {
         ],
         &rows,
     );
+    if on_rig {
+        run.study.paragraph(&format!(
+            "The rig's PD here is back-computed from the seed's identified denominator (its own \
+             gains' PWM units are not legible), so the denominator agrees by construction and is \
+             no finding. The numerator is: the seed's {SEED_RIG_INNER_LOOP_NUMERATOR} gives a \
+             static gain of {:.3}, the identified loop {:.3} (instrumental variables) and {:.3} \
+             (least squares, the seed's method), the true loop {:.3}.",
+            dc(&paper),
+            dc(&identified),
+            dc(&ls_tf),
+            dc(&true_tf)
+        ));
+    }
 
     run.study.plot(
         &format!("{name}_chirp.svg"),
@@ -968,6 +997,7 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<InnerOuterNumbers> {
         results.push(study_rig(&mut run, rig)?);
     }
     let (real_alone, real_outer, diagnosis) = sim_to_real(&mut run, &all[1], &results[1].arx)?;
+    fidelity(run.study);
     let numbers = InnerOuterNumbers {
         rigs: results.into_iter().map(|r| r.numbers).collect(),
         real_inner_alone: real_alone,
@@ -980,6 +1010,45 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<InnerOuterNumbers> {
         serde_json::to_string_pretty(&numbers)?.as_bytes(),
     )?;
     Ok(numbers)
+}
+
+/// The report's Fidelity table.
+fn fidelity(study: &mut Study) {
+    use super::Fidelity::{AsWritten, Substituted};
+    study.fidelity(&[
+        (
+            "inverted pendulum (m = 0.1 kg, L = 0.2 m), inner PD 2 / 0.05, outer PI 0.3 / 11",
+            AsWritten,
+            "",
+        ),
+        (
+            "1-DOF multirotor testbed (1.27e-2 kg·m², T-motor 2213 thrust map)",
+            Substituted,
+            "plantlab's simulated rotor on the paper's inertia and thrust map",
+        ),
+        (
+            "rig inner PD Kp = 8, Kd = 2.62",
+            Substituted,
+            "their PWM units are not legible: the PD is back-computed from the paper's \
+             identified denominator, so that denominator is an input here, not a finding",
+        ),
+        (
+            "ARX by least squares with the Euler map, chirp excitation",
+            AsWritten,
+            "instrumental variables beside it",
+        ),
+        (
+            "identified inner loop 42.96/(s² + 8.8625·s + 33.44)",
+            Substituted,
+            "its denominator is imposed through the PD (above), so it is not a finding here",
+        ),
+        ("outer PI 0.8 / 3.5 on the rig", AsWritten, ""),
+        (
+            "tracking plots of both loops",
+            Substituted,
+            "RMS and steady-state errors (the paper gives plots only)",
+        ),
+    ]);
 }
 
 /// (5) The "real" rig: both controllers on it, then its inner loop diagnosed against the
