@@ -219,6 +219,9 @@ struct DiagnoseArgs {
     /// part (a held input is read as held).
     #[arg(long, value_parser = clap::value_parser!(diagnose::nominal::Intersample))]
     intersample: Option<diagnose::nominal::Intersample>,
+    /// Share of REAL that trains when there is no --holdout (the rest is held out), 0.2–0.8.
+    #[arg(long, default_value_t = diagnose::data::TRAIN_FRACTION)]
+    train_fraction: f64,
 }
 
 fn main() -> ExitCode {
@@ -491,9 +494,14 @@ fn run_diagnose(args: DiagnoseArgs) -> anyhow::Result<()> {
         );
     }
     let spinner = identify::progress::spinner("diagnose");
+    if !diagnose::data::TRAIN_FRACTIONS.contains(&args.train_fraction) {
+        let bad = diagnose::data::DataError::TrainFraction(args.train_fraction);
+        return Err(DiagnoseError::from(bad).into());
+    }
     let options = diagnose::Options {
         initial: args.initial,
         intersample: args.intersample,
+        train_fraction: args.train_fraction,
     };
     let result = diagnose::diagnose_with_progress(real, holdout, &spec, &options, &|s| {
         spinner.set_message(s.to_owned())

@@ -195,3 +195,72 @@ fn smart_hysteresis_piezo_record_is_hysteresis() {
     assert_named_with_margin(&d, &named);
     assert!(d.verdict.reduction > 0.5, "{:?}", d.verdict);
 }
+
+/// Whether `d` names an effect of `family` (any whose name contains one of its words), or
+/// lists one as equivalent on the record.
+fn names_family(d: &Diagnosis, family: &[&str]) -> bool {
+    let of = |e: &str| family.iter().any(|f| e.contains(f));
+    of(&d.verdict.effect) || d.verdict.equivalent.iter().any(|e| of(&e.effect))
+}
+
+/// A diagnosis of `real` split in time at `train_fraction`.
+fn run_split(name: &str, real: Record, train_fraction: f64) -> Diagnosis {
+    use plantlab_host::diagnose::{diagnose_with_progress, Options};
+    let options = Options {
+        train_fraction,
+        ..Options::default()
+    };
+    let (d, _) = diagnose_with_progress(real, None, &NominalSpec::Linear, &options, &|_| {})
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    println!(
+        "{name}: verdict {} ({:.1} %), equivalent {:?}",
+        d.verdict.effect,
+        d.verdict.reduction * 100.0,
+        d.verdict
+            .equivalent
+            .iter()
+            .map(|e| e.effect.as_str())
+            .collect::<Vec<_>>()
+    );
+    d
+}
+
+/// The published effect survives other reasonable preparations of the record: another velocity
+/// estimate and decimation for the EMPS, another decimation for the piezo, other splits in time;
+/// it is the verdict or an effect the record cannot tell from it.
+#[test]
+fn published_effects_survive_other_preparations() {
+    let t = data("emps/DATA_EMPS.csv");
+    let q = t.column("qm").unwrap();
+    let force = t.column("force_N(gtau*vir)").unwrap();
+    let dt = 1e-3;
+    let central: Vec<f64> = (1..q.len() - 1)
+        .map(|k| (q[k + 1] - q[k - 1]) / (2.0 * dt))
+        .collect();
+    let backward: Vec<f64> = (1..q.len() - 1).map(|k| (q[k] - q[k - 1]) / dt).collect();
+    for (velocity, what, m, fraction) in [
+        (&central, "central", 10, 0.6),
+        (&backward, "backward", 4, 0.5),
+    ] {
+        let name = format!(
+            "emps, {what} differences, ×{m}, {:.0} % trains",
+            fraction * 100.0
+        );
+        let real = Record::new(
+            &name,
+            dt * m as f64,
+            block_mean(&force[1..force.len() - 1], m),
+            block_mean(velocity, m),
+        );
+        let d = run_split(&name, real, fraction);
+        assert!(names_family(&d, &["friction"]), "{name}: {:?}", d.verdict);
+    }
+    let t = data("piezo_hysteresis/SmartHysteresis_hysteresis_v_150_1hz.csv");
+    let (y, u) = (t.column_at(1).unwrap(), t.column_at(2).unwrap());
+    for (m, fraction) in [(5, 0.6), (20, 0.8)] {
+        let name = format!("smart hysteresis, ×{m}, {:.0} % trains", fraction * 100.0);
+        let real = Record::new(&name, 2e-4 * m as f64, block_mean(u, m), block_mean(y, m));
+        let d = run_split(&name, real, fraction);
+        assert!(names_family(&d, &["hysteresis"]), "{name}: {:?}", d.verdict);
+    }
+}

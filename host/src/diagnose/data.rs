@@ -35,6 +35,9 @@ pub enum DataError {
         /// Samples needed.
         needed: usize,
     },
+    /// A training share outside [`TRAIN_FRACTIONS`].
+    #[error("--train-fraction {0}: the training share of a split in time is 0.2..=0.8")]
+    TrainFraction(f64),
     /// The sample periods of two records differ.
     #[error("{what}: sample period {found_s} s, the other record has {expected_s} s")]
     PeriodMismatch {
@@ -209,11 +212,26 @@ pub struct Split {
     pub description: String,
 }
 
-/// Fraction of a single record kept for training when no held-out file is given.
+/// Fraction of a single record kept for training when no held-out file is given, by default.
 pub const TRAIN_FRACTION: f64 = 0.7;
+/// The training fractions a split in time may use: each part keeps a fifth of the record.
+pub const TRAIN_FRACTIONS: std::ops::RangeInclusive<f64> = 0.2..=0.8;
 
 /// Split `real` in time (first 70 % train, rest held out), or pair it with `holdout`.
 pub fn split(real: Record, holdout: Option<Record>) -> Result<Split, DataError> {
+    split_at_fraction(real, holdout, TRAIN_FRACTION)
+}
+
+/// [`split`], a split in time keeping `train_fraction` of `real` for training (refused outside
+/// [`TRAIN_FRACTIONS`]).
+pub fn split_at_fraction(
+    real: Record,
+    holdout: Option<Record>,
+    train_fraction: f64,
+) -> Result<Split, DataError> {
+    if !TRAIN_FRACTIONS.contains(&train_fraction) {
+        return Err(DataError::TrainFraction(train_fraction));
+    }
     match holdout {
         Some(h) => {
             if ((h.dt_s - real.dt_s) / real.dt_s).abs() > 1e-3 {
@@ -242,12 +260,13 @@ pub fn split(real: Record, holdout: Option<Record>) -> Result<Split, DataError> 
         }
         None => {
             let n = real.len();
-            let cut = (n as f64 * TRAIN_FRACTION).round() as usize;
+            let cut = (n as f64 * train_fraction).round() as usize;
             if cut < MIN_PART_SAMPLES || n - cut < MIN_PART_SAMPLES {
                 return Err(DataError::TooShort {
                     what: real.name.clone(),
                     samples: n,
-                    needed: (MIN_PART_SAMPLES as f64 / (1.0 - TRAIN_FRACTION)).ceil() as usize,
+                    needed: (MIN_PART_SAMPLES as f64 / (1.0 - train_fraction).min(train_fraction))
+                        .ceil() as usize,
                 });
             }
             let t_cut = real.t0_s + cut as f64 * real.dt_s;
@@ -255,7 +274,7 @@ pub fn split(real: Record, holdout: Option<Record>) -> Result<Split, DataError> 
                 description: format!(
                     "{} split in time at t = {t_cut:.6} s (sample {cut}): first {:.0} % trains, the rest is held out",
                     real.name,
-                    TRAIN_FRACTION * 100.0
+                    train_fraction * 100.0
                 ),
                 train: real.slice(0..cut),
                 holdout: real.slice(cut..n),

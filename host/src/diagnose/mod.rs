@@ -23,7 +23,7 @@ pub mod report;
 pub mod seed;
 pub mod suite;
 
-use data::{split, DataError, Record};
+use data::{DataError, Record};
 use effects::{fit_effect, fit_flexible, fit_recalibrated, Context, ALL_EFFECTS};
 use localise::{Localisation, ResidualTests};
 use model::{rms_diff, Fitted, Model, Scales};
@@ -140,13 +140,26 @@ impl std::str::FromStr for InitialState {
 }
 
 /// The choices a diagnosis can be given (the defaults are what a user gets without flags).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
     /// How the held-out free runs start.
     pub initial: InitialState,
     /// The input's intersample behaviour a continuous nominal is discretised for (`None`:
     /// chosen on the training part).
     pub intersample: Option<Intersample>,
+    /// Share of a single record that trains when it is split in time
+    /// ([`data::TRAIN_FRACTIONS`]).
+    pub train_fraction: f64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            initial: InitialState::default(),
+            intersample: None,
+            train_fraction: data::TRAIN_FRACTION,
+        }
+    }
 }
 
 /// The nominal's held-out gap.
@@ -431,7 +444,7 @@ pub fn diagnose_with_progress(
     options: &Options,
     stage: &dyn Fn(&str),
 ) -> Result<(Diagnosis, Traces), DiagnoseError> {
-    let parts = split(real, holdout)?;
+    let parts = data::split_at_fraction(real, holdout, options.train_fraction)?;
     let (train, hold) = (&parts.train, &parts.holdout);
     let lead = HeldOutRun::of(&parts, options.initial);
     let simulate_hold = |m: &Model| lead.run_model(m);
@@ -1484,6 +1497,8 @@ fn with_equivalents(mut v: Verdict, equivalent: Vec<Equivalent>) -> Verdict {
             e.experiment
         ));
     }
+    // The record cannot tell them apart: the confidence is shared among them.
+    v.confidence /= (1 + equivalent.len()) as f64;
     v.equivalent = equivalent;
     v
 }
