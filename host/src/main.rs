@@ -141,20 +141,30 @@ enum Command {
     /// accuracy, false attributions, gap reduction, parameter recovery and calibration.
     #[command(after_help = EXIT_CODES)]
     DiagnoseSuite {
-        /// The reduced suite (one machine, one level, one excitation: about 14 cases).
+        /// The tiers: `seed` (the seed plants with withheld effects, played by hil-sim), or
+        /// `independent` (the tier's own continuous-time machines, effects and experiments).
+        #[arg(long, value_enum, default_value_t)]
+        tier: TierChoice,
+        /// The reduced suite (seed: one machine, one level, one excitation, about 14 cases;
+        /// independent: one case of each kind, 18 cases).
         #[arg(long)]
         reduced: bool,
         /// Also print one line per case (truth, verdict, reduction, reason).
         #[arg(long)]
         cases: bool,
-        /// Write every case and the figures as JSON (plantlab.diagnose_suite/1) to FILE.
+        /// Write every case and the figures as JSON (plantlab.diagnose_tiers/1: each tier's
+        /// figures, the seed suite's plantlab.diagnose_suite/1 and the independent results) to
+        /// FILE.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// Diagnose case N alone (its index in the `--cases` listing) and write its record
-        /// (`case.csv`) and its diagnosis report into --report DIR.
+        /// Diagnose case N of one tier alone (its index in the `--cases` listing) and write into
+        /// --report DIR its records (seed: `case.csv`; independent: `train.csv`, `holdout.csv`
+        /// when it has one, and `nominal.toml`, to re-run `plantlab diagnose` by hand) and its
+        /// diagnosis report.
         #[arg(long, requires = "report")]
         case: Option<usize>,
-        /// The folder of `--case`'s record and report.
+        /// The folder of `--case`'s records and report; without `--case`, of the reliability
+        /// diagram (`reliability.svg`).
         #[arg(long)]
         report: Option<PathBuf>,
         /// The nominal of every case: a linear model identified on a clean run, or the
@@ -351,41 +361,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Diagnose(args) => run_diagnose(args),
         Command::DiagnoseSuite {
+            tier,
             reduced,
             cases,
             json,
             case,
             report,
             nominal,
-        } => {
-            use diagnose::suite;
-            let size = if reduced {
-                suite::SuiteSize::Reduced
-            } else {
-                suite::SuiteSize::Full
-            };
-            if let (Some(index), Some(dir)) = (case, &report) {
-                return run_suite_case(size, nominal, index, dir);
-            }
-            if let Some(path) = &json {
-                output::check_file(path)?;
-            }
-            let bar = identify::progress::bar(suite::cases(size).len() as u64, "diagnose-suite");
-            let summary =
-                suite::run_suite(size, nominal, &|done, _| bar.set_position(done as u64))?;
-            bar.finish_and_clear();
-            if let Some(path) = &json {
-                let mut out = Outputs::new();
-                out.add(path, serde_json::to_string_pretty(&summary)?);
-                out.commit()?;
-            }
-            if cases {
-                plantlab_host::stdout!("{}", suite::case_lines(&summary));
-            }
-            plantlab_host::stdout!("{}", suite::confusion_table(&summary));
-            plantlab_host::stdout!("{}", suite::summary_lines(&summary));
-            Ok(())
-        }
+        } => run_diagnose_suite(SuiteOptions {
+            tier,
+            reduced,
+            cases,
+            json,
+            case,
+            report,
+            nominal,
+        }),
         Command::Reproduce {
             study,
             out,
@@ -419,6 +410,175 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// Which validation tiers `diagnose-suite` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+enum TierChoice {
+    /// The seed-plant suite.
+    Seed,
+    /// The independent tier.
+    Independent,
+    /// Both.
+    #[default]
+    All,
+}
+
+/// The arguments of `diagnose-suite`.
+struct SuiteOptions {
+    tier: TierChoice,
+    reduced: bool,
+    cases: bool,
+    json: Option<PathBuf>,
+    case: Option<usize>,
+    report: Option<PathBuf>,
+    nominal: diagnose::suite::SuiteNominal,
+}
+
+/// What `diagnose-suite --json` writes.
+#[derive(serde::Serialize)]
+struct SuiteJson<'a> {
+    schema: &'static str,
+    tiers: &'a [diagnose::independent::tiers::TierSummary],
+    seed: Option<&'a diagnose::suite::SuiteSummary>,
+    independent: Option<&'a [diagnose::independent::IndependentResult]>,
+}
+
+fn run_diagnose_suite(o: SuiteOptions) -> anyhow::Result<()> {
+    use diagnose::independent::{self, tiers, TierSize};
+    use diagnose::suite;
+    let size = if o.reduced {
+        suite::SuiteSize::Reduced
+    } else {
+        suite::SuiteSize::Full
+    };
+    let tier_size = if o.reduced {
+        TierSize::Reduced
+    } else {
+        TierSize::Full
+    };
+    if let (Some(index), Some(dir)) = (o.case, &o.report) {
+        return match o.tier {
+            TierChoice::Seed => run_suite_case(size, o.nominal, index, dir),
+            TierChoice::Independent => run_independent_case(tier_size, index, dir),
+            TierChoice::All => Err(DiagnoseError::Suite(format!(
+                "--case {index}: a case belongs to one tier; add --tier seed or --tier independent"
+            ))
+            .into()),
+        };
+    }
+    if let Some(path) = &o.json {
+        output::check_file(path)?;
+    }
+    if let Some(dir) = &o.report {
+        output::check_dir(dir)?;
+    }
+    let mut summaries = Vec::new();
+    let mut seed = None;
+    if o.tier != TierChoice::Independent {
+        let bar = identify::progress::bar(suite::cases(size).len() as u64, "diagnose-suite seed");
+        let summary = suite::run_suite(size, o.nominal, &|done, _| bar.set_position(done as u64))?;
+        bar.finish_and_clear();
+        if o.cases {
+            plantlab_host::stdout!("{}", suite::case_lines(&summary));
+        }
+        plantlab_host::stdout!("{}", suite::confusion_table(&summary));
+        plantlab_host::stdout!("{}", suite::summary_lines(&summary));
+        summaries.push(tiers::summarise_tier(
+            "seed",
+            &tiers::seed_rows(&summary),
+            summary.wall_s,
+        ));
+        seed = Some(summary);
+    }
+    let mut results = None;
+    if o.tier != TierChoice::Seed {
+        let cases = independent::cases(tier_size);
+        let bar = identify::progress::bar(cases.len() as u64, "diagnose-suite independent");
+        let (r, wall_s) = independent::run_tier(&cases, &|done, _| bar.set_position(done as u64));
+        bar.finish_and_clear();
+        if o.cases {
+            plantlab_host::stdout!("{}", independent::case_lines(&r));
+        }
+        summaries.push(tiers::summarise_tier(
+            "independent",
+            &tiers::independent_rows(&r),
+            wall_s,
+        ));
+        results = Some(r);
+    }
+    for s in &summaries {
+        plantlab_host::stdout!("{}", tiers::tier_lines(s));
+    }
+    let mut out = Outputs::new();
+    if let Some(path) = &o.json {
+        let doc = SuiteJson {
+            schema: tiers::SCHEMA,
+            tiers: &summaries,
+            seed: seed.as_ref(),
+            independent: results.as_deref(),
+        };
+        out.add(path, serde_json::to_string_pretty(&doc)?);
+    }
+    if let Some(dir) = &o.report {
+        out.add(
+            dir.join("reliability.svg"),
+            tiers::reliability_svg(&summaries)?,
+        );
+    }
+    out.commit()?;
+    Ok(())
+}
+
+/// `diagnose-suite --tier independent --case N --report DIR`: the case's records and nominal
+/// (to re-run `plantlab diagnose` on by hand), its report and its verdict.
+fn run_independent_case(
+    size: diagnose::independent::TierSize,
+    index: usize,
+    dir: &std::path::Path,
+) -> anyhow::Result<()> {
+    use diagnose::independent;
+    output::check_dir(dir)?;
+    let all = independent::cases(size);
+    let case = all.get(index).ok_or_else(|| {
+        DiagnoseError::Suite(format!(
+            "--case {index}: the independent tier has cases 0..{}",
+            all.len()
+        ))
+    })?;
+    let (d, traces) = independent::diagnose_independent(case)?;
+    let mut out = Outputs::new();
+    diagnose::report::add_report(&mut out, dir, &d, &traces)?;
+    out.add(dir.join("train.csv"), independent::record_csv(&case.train));
+    if let Some(h) = &case.holdout {
+        out.add(dir.join("holdout.csv"), independent::record_csv(h));
+    }
+    out.add(dir.join("nominal.toml"), case.nominal_toml.clone());
+    out.commit()?;
+    let i = &case.info;
+    plantlab_host::stdoutln!(
+        "case {index}: {} (expected {}, noise {:.1} % of the stroke, AR(1) {}) -> verdict {} (confidence {:.2}, {:.1} %): {}",
+        i.name,
+        i.expected,
+        100.0 * i.noise_share_of_stroke,
+        i.noise.ar1,
+        d.verdict.effect,
+        d.verdict.confidence,
+        100.0 * d.verdict.reduction,
+        d.verdict.reason
+    );
+    let holdout = if case.holdout.is_some() {
+        format!(" --holdout {}", dir.join("holdout.csv").display())
+    } else {
+        String::new()
+    };
+    plantlab_host::stdoutln!(
+        "wrote {}; by hand: plantlab diagnose --real {}{holdout} --nominal {}",
+        dir.display(),
+        dir.join("train.csv").display(),
+        dir.join("nominal.toml").display()
+    );
+    Ok(())
+}
+
 /// `diagnose-suite --case N --report DIR`: one case's record, report and verdict.
 fn run_suite_case(
     size: diagnose::suite::SuiteSize,
@@ -430,11 +590,10 @@ fn run_suite_case(
     let (case, rec, d, traces) = diagnose::suite::diagnose_case(size, nominal, index)?;
     let mut out = Outputs::new();
     diagnose::report::add_report(&mut out, dir, &d, &traces)?;
-    let mut csv = String::from("t,u,y\n");
-    for (k, (u, y)) in rec.u.iter().zip(&rec.y).enumerate() {
-        csv.push_str(&format!("{},{u},{y}\n", rec.t0_s + k as f64 * rec.dt_s));
-    }
-    out.add(dir.join("case.csv"), csv);
+    out.add(
+        dir.join("case.csv"),
+        diagnose::independent::record_csv(&rec),
+    );
     out.commit()?;
     plantlab_host::stdoutln!(
         "case {index}: {} with {:?} ({:?}, seed {}) -> verdict {} ({:.1} %): {}",

@@ -16,6 +16,7 @@
 pub mod calibration;
 pub mod data;
 pub mod effects;
+pub mod independent;
 pub mod localise;
 pub mod model;
 pub mod nominal;

@@ -554,7 +554,7 @@ pub struct SuiteSummary {
 
 /// The expected calibration error of (confidence, hit) pairs and their bins, the calibration
 /// map's ([`bin`]).
-fn calibration_bins(cases: &[(f64, bool)]) -> (f64, Vec<CalibrationBin>) {
+pub fn calibration_bins(cases: &[(f64, bool)]) -> (f64, Vec<CalibrationBin>) {
     let bins: Vec<CalibrationBin> = (0..BINS)
         .map(|i| {
             let inside: Vec<&(f64, bool)> = cases.iter().filter(|c| bin(c.0) == i).collect();
@@ -574,6 +574,12 @@ fn calibration_bins(cases: &[(f64, bool)]) -> (f64, Vec<CalibrationBin>) {
         .map(|b| (b.hit_rate - b.mean_confidence).abs() * b.cases as f64 / n)
         .sum();
     (ece, bins)
+}
+
+/// Whether `verdict` names an effect (not `none`, `unknown` or `parameter_mismatch`): on a clean
+/// record, a false attribution.
+pub fn names_an_effect(verdict: &str) -> bool {
+    !matches!(verdict, "none" | "unknown" | "parameter_mismatch")
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -596,7 +602,6 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
         .copied()
         .filter(|r| r.case.truth == "none")
         .collect();
-    let named = |v: &str| !matches!(v, "none" | "unknown" | "parameter_mismatch");
     let mut confusion: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     for r in &singles {
         *confusion
@@ -667,11 +672,11 @@ pub fn summarise(results: Vec<CaseResult>, wall_s: f64) -> SuiteSummary {
         top1_against_truth: share(&|r| r.verdict == r.case.truth, &singles),
         unexercised_cases: singles.iter().filter(|r| r.unexercised()).count(),
         top3: share(&|r| r.in_top3(), &singles),
-        false_attribution_clean: share(&|r| named(&r.verdict), &clean),
+        false_attribution_clean: share(&|r| names_an_effect(&r.verdict), &clean),
         median_reduction_attributed: median(
             singles
                 .iter()
-                .filter(|r| r.hit() && named(&r.verdict))
+                .filter(|r| r.hit() && names_an_effect(&r.verdict))
                 .map(|r| r.reduction)
                 .collect(),
         )
@@ -878,12 +883,16 @@ pub fn run_suite(
 
 /// The confusion matrix as text: one row per truth, one column per verdict.
 pub fn confusion_table(s: &SuiteSummary) -> String {
-    let mut verdicts: Vec<&String> = s.confusion.values().flat_map(|r| r.keys()).collect();
+    confusion_text(&s.confusion)
+}
+
+/// `confusion[truth][verdict]` = cases as text: one row per truth, one column per verdict.
+pub fn confusion_text(confusion: &BTreeMap<String, BTreeMap<String, usize>>) -> String {
+    let mut verdicts: Vec<&String> = confusion.values().flat_map(|r| r.keys()).collect();
     verdicts.sort();
     verdicts.dedup();
     let abbreviate = |v: &str| -> String { v.chars().take(9).collect() };
-    let width = s
-        .confusion
+    let width = confusion
         .keys()
         .map(|t| t.chars().count())
         .max()
@@ -894,7 +903,7 @@ pub fn confusion_table(s: &SuiteSummary) -> String {
         out.push_str(&format!(" {:>9}", abbreviate(v)));
     }
     out.push('\n');
-    for (truth, row) in &s.confusion {
+    for (truth, row) in confusion {
         out.push_str(&format!("{truth:<width$}"));
         for v in &verdicts {
             let n = row.get(*v).copied().unwrap_or(0);
