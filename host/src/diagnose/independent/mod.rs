@@ -448,7 +448,7 @@ pub fn nominal_toml(plant: &Plant, mechanics: &Mechanics) -> String {
         .actuator_tau_s
         .map_or(String::new(), |tau| format!(", actuator τ = {tau} s"));
     format!(
-        "# {}: m = {} kg, c = {} N·s/m, k = {} N/m, {} N/{}{actuator}\n\
+        "# {}: m = {} kg, c = {} N·s/m, k = {} N/m, {} N per {} of input{actuator}\n\
          # input {} (±{}), output position in m\n\
          kind = \"transfer_function\"\nnum = [{}]\nden = [{}]\n",
         plant.name,
