@@ -13,7 +13,7 @@ pub mod sim;
 pub mod tiers;
 
 use super::data::{split, Record};
-use super::nominal::transfer_function_of;
+use super::nominal::transfer_function_nominal;
 use super::suite::unexercised_trace_share;
 use super::{diagnose, DiagnoseError, Diagnosis, NominalSpec, Traces};
 use serde::Serialize;
@@ -464,11 +464,12 @@ pub fn nominal_toml(plant: &Plant, mechanics: &Mechanics) -> String {
     )
 }
 
-/// The nominal the diagnosis gets for `case`: its TOML, discretised at the record's period.
+/// The nominal the diagnosis gets for `case`: its TOML, read as `plantlab diagnose --nominal`
+/// reads it (a continuous transfer function, discretised once the input's intersample behaviour
+/// is read from the training part).
 pub fn nominal_spec(case: &IndependentCase) -> Result<NominalSpec, DiagnoseError> {
     let path = Path::new("nominal.toml");
-    transfer_function_of(&case.nominal_toml, path, case.train.dt_s)
-        .map(NominalSpec::TransferFunction)
+    transfer_function_nominal(&case.nominal_toml, path, case.train.dt_s)
         .map_err(DiagnoseError::from)
 }
 
