@@ -1,6 +1,7 @@
 //! The diagnosis engine end to end on synthetic records with a known effect.
 
 use plantlab_host::diagnose::data::Record;
+use plantlab_host::diagnose::localise::RegionKind;
 use plantlab_host::diagnose::nominal::{zoh_discretise, DiscreteTf};
 use plantlab_host::diagnose::{diagnose, NominalSpec, SCHEMA};
 use rand::{Rng, SeedableRng};
@@ -88,9 +89,17 @@ fn input_saturation_is_named_with_its_level() {
             top.params
         );
     }
-    // The gap sits where the input is large.
-    let near_limits = &d.location.regions[0];
-    assert!(near_limits.share > near_limits.fraction, "{near_limits:?}");
+    // The saturation closes the gap where the input is near its limits.
+    let near_limits = d
+        .location
+        .regions
+        .iter()
+        .find(|p| p.kind == Some(RegionKind::InputNearLimits))
+        .unwrap();
+    assert!(
+        near_limits.rms_after < 0.2 * near_limits.rms_before,
+        "{near_limits:?}"
+    );
 }
 
 #[test]
@@ -134,18 +143,12 @@ fn friction_record(n: usize, seed: u64) -> Record {
 }
 
 #[test]
-fn coulomb_friction_is_named_with_reversal_evidence() {
+fn coulomb_friction_is_named() {
+    // The output here is the velocity itself: the localisation's friction regions (reversals
+    // of the output's rate, taken as a position's) do not describe it, so no evidence is asked.
     let (d, _) = diagnose(friction_record(8000, 7), None, &NominalSpec::Linear).unwrap();
     assert_eq!(d.verdict.effect, "coulomb_friction", "{:#?}", d.candidates);
     assert!(d.verdict.reduction > 0.7, "{:#?}", d.verdict);
-    let top = &d.candidates[0];
-    assert!(
-        top.evidence
-            .iter()
-            .any(|e| e.contains("zero crossings") || e.contains("low output rate")),
-        "{:?}",
-        top.evidence
-    );
 }
 
 #[test]
@@ -175,11 +178,9 @@ fn breakdowns_cover_the_gap() {
     assert!((sum(&d.location.bands) - 1.0).abs() < 1e-9);
     let covered: f64 = d.location.time_segments.iter().map(|p| p.fraction).sum();
     assert!((covered - 1.0).abs() < 1e-9);
-    let amplitude: f64 = d.location.regions[5..].iter().map(|p| p.fraction).sum();
-    assert!(
-        (amplitude - 1.0).abs() < 1e-9,
-        "amplitude bins partition the samples"
-    );
+    for p in &d.location.regions {
+        assert!((p.lift - p.share / p.fraction).abs() < 1e-9, "{p:?}");
+    }
     assert_eq!(traces.augmented.len(), traces.holdout.len());
     // The verdict's model is better overall, so its RMS after is below the gap.
     let after: f64 = d

@@ -1,9 +1,14 @@
 //! `--report DIR`: report.md and its SVG plots, added to the command's outputs (written all or
 //! none at the end, each file atomically, beside whatever else the folder holds).
 
+use super::effects::ALL_EFFECTS;
+use super::localise::{smoothed_rate, Part, RegionKind, Support, CONCENTRATED};
 use super::{Diagnosis, Traces};
 use crate::output::Outputs;
-use crate::plot::{render_svg, Curve, Panel, PALETTE};
+use crate::plot::{
+    render_marked_svg, render_svg, Curve, MarkedPanel, Panel, Shade, Style, PALETTE,
+};
+use plotters::style::RGBColor;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -27,13 +32,48 @@ fn spectrum_db(r: &[f64], dt_s: f64) -> Vec<(f64, f64)> {
     decimated(pts, n / 2)
 }
 
+/// Most points drawn per scatter (operating-point maps are decimated for the plot only).
+const MAX_SCATTER_POINTS: usize = 1500;
+
+/// How many of the most concentrated regions are shaded on the time plots.
+const SHADED_REGIONS: usize = 3;
+
+/// Shade colours of the shaded regions, most concentrated first.
+const SHADES: [RGBColor; SHADED_REGIONS] = [
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(23, 190, 207),
+];
+
+/// The `(x, y)` pairs of two signals, every `len.div_ceil(most)`-th sample.
+fn pairs(x: &[f64], y: &[f64], most: usize) -> Vec<(f64, f64)> {
+    let step = x.len().div_ceil(most).max(1);
+    x.iter()
+        .copied()
+        .zip(y.iter().copied())
+        .step_by(step)
+        .collect()
+}
+
 /// Add the report's files (`report.md` and its SVG plots, inside `dir`) to `out`; they are
 /// written when `out` is committed, beside whatever else the folder holds.
+///
+/// - `fit.svg`: measured, nominal and augmented outputs against time;
+/// - `residual_time.svg`: the output residual and the input-referred residual against time,
+///   before and after, the most concentrated regions shaded;
+/// - `residual_vs_region.svg`: the operating-point map, the input-referred residual against u
+///   and against the output's rate, before and after;
+/// - `residual_loop.svg`: the loop u → input-referred residual in time order (a rate-independent
+///   effect traces one loop at every speed);
+/// - `residual_spectrum.svg`: the residual periodogram, the excited band shaded;
+/// - `gap_by_region.svg`: each region's lift, before and after.
 pub fn add_report(out: &mut Outputs, dir: &Path, d: &Diagnosis, tr: &Traces) -> anyhow::Result<()> {
     let h = &tr.holdout;
     let n = h.len();
+    let loc = &d.location;
     let t = |k: usize| h.t0_s + k as f64 * h.dt_s;
-    let series = |v: &[f64]| decimated(v.iter().enumerate().map(|(k, &y)| (t(k), y)), n);
+    let time: Vec<f64> = (0..n).map(t).collect();
+    let series = |v: &[f64]| pairs(&time, v, MAX_POINTS);
     let curve = |label: &str, c: usize, points| Curve {
         label: label.into(),
         color: PALETTE[c],
@@ -58,58 +98,141 @@ pub fn add_report(out: &mut Outputs, dir: &Path, d: &Diagnosis, tr: &Traces) -> 
     );
     let res = |sim: &[f64]| -> Vec<f64> { h.y.iter().zip(sim).map(|(y, s)| y - s).collect() };
     let (rb, ra) = (res(&tr.nominal), res(&tr.augmented));
+    let (db, da) = (&loc.input_referred_before, &loc.input_referred_after);
+    let shaded: Vec<&Part> = loc
+        .regions
+        .iter()
+        .filter(|p| p.rank.is_some())
+        .take(SHADED_REGIONS)
+        .collect();
+    let shades: Vec<Shade> = shaded
+        .iter()
+        .zip(SHADES)
+        .flat_map(|(p, color)| {
+            p.samples.iter().map(move |&(a, b)| Shade {
+                from: t(a),
+                to: t(b),
+                color,
+            })
+        })
+        .collect();
+    let legend: Vec<String> = shaded
+        .iter()
+        .zip(["orange", "purple", "cyan"])
+        .map(|(p, c)| {
+            format!(
+                "{c}: {} (lift {:.1})",
+                p.kind.map_or("", RegionKind::name),
+                p.lift
+            )
+        })
+        .collect();
+    let time_panel = |title: String, y_label: &str, before: &[f64], after: &[f64]| MarkedPanel {
+        panel: Panel {
+            title,
+            x_label: "t (s)".into(),
+            y_label: y_label.into(),
+            curves: vec![
+                curve("nominal", 1, series(before)),
+                curve(&aug_label, 2, series(after)),
+            ],
+        },
+        style: Style::Lines,
+        shades: shades.clone(),
+    };
     out.add(
-        dir.join("residual_spectrum.svg"),
+        dir.join("residual_time.svg"),
+        render_marked_svg(
+            "held-out residual against time, most concentrated regions shaded",
+            &[
+                time_panel(
+                    format!("output residual y − ŷ; {}", legend.join(", ")),
+                    "residual (y's unit)",
+                    &rb,
+                    &ra,
+                ),
+                time_panel(
+                    "input-referred residual (equation error A(q)·(y − ŷ), smoothed, on the input's time)"
+                        .into(),
+                    "equation error (y's unit)",
+                    db,
+                    da,
+                ),
+            ],
+        )?,
+    );
+    let rate = smoothed_rate(&h.y, h.dt_s, loc.windows.smoothing_half_width_samples);
+    let map_panel = |title: &str, x_label: &str, x: &[f64]| MarkedPanel {
+        panel: Panel {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: "equation error (y's unit)".into(),
+            curves: vec![
+                curve("nominal", 1, pairs(x, db, MAX_SCATTER_POINTS)),
+                curve(&aug_label, 2, pairs(x, da, MAX_SCATTER_POINTS)),
+            ],
+        },
+        style: Style::Points,
+        shades: Vec::new(),
+    };
+    out.add(
+        dir.join("residual_vs_region.svg"),
+        render_marked_svg(
+            "operating-point map: input-referred residual against u and against dy/dt",
+            &[
+                map_panel("against the input", "u", &h.u),
+                map_panel(
+                    "against the output's rate (smoothed)",
+                    "dy/dt (y's unit per s)",
+                    &rate,
+                ),
+            ],
+        )?,
+    );
+    out.add(
+        dir.join("residual_loop.svg"),
         render_svg(
-            "residual spectrum before and after",
+            "loop u → input-referred residual, in time order",
             &[Panel {
-                title: "periodogram of the held-out residual".into(),
-                x_label: "f (Hz)".into(),
-                y_label: "power (dB)".into(),
+                title: "a rate-independent effect (backlash, play hysteresis, Coulomb friction) traces one loop at every speed".into(),
+                x_label: "u".into(),
+                y_label: "equation error (y's unit)".into(),
                 curves: vec![
-                    curve("nominal", 1, spectrum_db(&rb, h.dt_s)),
-                    curve(&aug_label, 2, spectrum_db(&ra, h.dt_s)),
+                    curve("nominal", 1, pairs(&h.u, db, MAX_POINTS)),
+                    curve(&aug_label, 2, pairs(&h.u, da, MAX_POINTS)),
                 ],
             }],
         )?,
     );
-    let rate: Vec<f64> = (0..n)
-        .map(|k| (h.y[k] - h.y[k.saturating_sub(1)]) / h.dt_s)
-        .collect();
-    let scatter = |x: &[f64], r: &[f64]| {
-        let mut p: Vec<(f64, f64)> = x.iter().copied().zip(r.iter().copied()).collect();
-        p.sort_by(|a, b| a.0.total_cmp(&b.0));
-        decimated(p.into_iter(), n)
-    };
+    let (f_lo, f_hi) = loc.windows.excited_band_hz;
     out.add(
-        dir.join("residual_vs_region.svg"),
-        render_svg(
-            "residual against the region variables (sorted)",
-            &[
-                Panel {
-                    title: "residual vs output rate".into(),
-                    x_label: "dy/dt (unit of y per s)".into(),
-                    y_label: "residual".into(),
+        dir.join("residual_spectrum.svg"),
+        render_marked_svg(
+            "residual spectrum before and after",
+            &[MarkedPanel {
+                panel: Panel {
+                    title: format!(
+                        "periodogram of the held-out residual; shaded: the excited band {f_lo:.4}–{f_hi:.4} Hz"
+                    ),
+                    x_label: "f (Hz)".into(),
+                    y_label: "power (dB)".into(),
                     curves: vec![
-                        curve("nominal", 1, scatter(&rate, &rb)),
-                        curve(&aug_label, 2, scatter(&rate, &ra)),
+                        curve("nominal", 1, spectrum_db(&rb, h.dt_s)),
+                        curve(&aug_label, 2, spectrum_db(&ra, h.dt_s)),
                     ],
                 },
-                Panel {
-                    title: "residual vs output".into(),
-                    x_label: "y".into(),
-                    y_label: "residual".into(),
-                    curves: vec![
-                        curve("nominal", 1, scatter(&h.y, &rb)),
-                        curve(&aug_label, 2, scatter(&h.y, &ra)),
-                    ],
-                },
-            ],
+                style: Style::Lines,
+                shades: vec![Shade {
+                    from: f_lo,
+                    to: f_hi,
+                    color: SHADES[0],
+                }],
+            }],
         )?,
     );
-    let bars = |parts: &[super::localise::Part], after: bool| Curve {
+    let bars = |parts: &[Part], after: bool| Curve {
         label: if after {
-            aug_label.clone()
+            format!("{aug_label} (RMS after / before × lift)")
         } else {
             "nominal".into()
         },
@@ -118,22 +241,25 @@ pub fn add_report(out: &mut Outputs, dir: &Path, d: &Diagnosis, tr: &Traces) -> 
             .iter()
             .enumerate()
             .flat_map(|(i, p)| {
-                let v = if after { p.rms_after } else { p.rms_before };
+                let v = if after {
+                    p.lift * p.rms_after / p.rms_before.max(1e-300)
+                } else {
+                    p.lift
+                };
                 let x = i as f64 + if after { 0.45 } else { 0.05 };
                 [(x, 0.0), (x, v), (x + 0.4, v), (x + 0.4, 0.0)]
             })
             .collect(),
     };
-    let regions = &d.location.regions;
     out.add(
         dir.join("gap_by_region.svg"),
         render_svg(
-            "held-out RMS error by operating region (index as in report.md)",
+            "concentration (lift) of the gap by operating region (index as in report.md)",
             &[Panel {
-                title: "before and after".into(),
+                title: format!("a lift of {CONCENTRATED} or more is a localisation"),
                 x_label: "region index".into(),
-                y_label: "RMS error".into(),
-                curves: vec![bars(regions, false), bars(regions, true)],
+                y_label: "lift (share of the gap / share of the samples)".into(),
+                curves: vec![bars(&loc.regions, false), bars(&loc.regions, true)],
             }],
         )?,
     );
@@ -199,31 +325,93 @@ fn markdown(d: &Diagnosis) -> String {
             c.evidence.join("; ")
         );
     }
-    let table = |s: &mut String, title: &str, parts: &[super::localise::Part]| {
-        let _ = writeln!(s, "\n## {title}\n\n| # | part | from | to | share of gap | fraction | RMS before | RMS after |\n|---|---|---|---|---|---|---|---|");
+    let loc = &d.location;
+    let _ = writeln!(s, "\n## Where the gap lies\n");
+    match loc.top() {
+        Some(p) => {
+            let _ = writeln!(
+                s,
+                "Most concentrated: **`{}`** — {:.1} % of the gap in {:.1} % of the samples (lift {:.2}): {}.",
+                p.kind.map_or("", RegionKind::name),
+                p.share * 100.0,
+                p.fraction * 100.0,
+                p.lift,
+                p.label
+            );
+        }
+        None => {
+            let _ = writeln!(s, "No region or band covers at most half of the record.");
+        }
+    }
+    let support = ALL_EFFECTS
+        .iter()
+        .find(|e| e.name() == v.effect)
+        .map(|&e| loc.support(e));
+    let said = match support {
+        Some(Support::Agrees { region }) => format!(
+            "The verdict `{}` and the localisation agree: the gap is concentrated in `{}` (lift {:.2}).",
+            v.effect,
+            region.kind.map_or("", RegionKind::name),
+            region.lift
+        ),
+        Some(Support::Disagrees { expected, top }) => format!(
+            "The verdict `{}` and the localisation disagree: {} {} — evidence against the verdict.",
+            v.effect,
+            expected.map_or("the record has no region of its kind;".to_owned(), |p| format!(
+                "its region `{}` has lift {:.2};",
+                p.kind.map_or("", RegionKind::name),
+                p.lift
+            )),
+            top.map_or(
+                format!("no region reaches lift {CONCENTRATED}"),
+                |p| format!(
+                    "the gap is most concentrated in `{}` (lift {:.2})",
+                    p.kind.map_or("", RegionKind::name),
+                    p.lift
+                )
+            )
+        ),
+        _ => format!(
+            "`{}` has no region kind: the localisation neither supports nor contradicts it.",
+            v.effect
+        ),
+    };
+    let w = &loc.windows;
+    let _ = writeln!(
+        s,
+        "{said}\n\nWindows: ±{} samples ({:.4e} s) about each reversal, smoothing ±{} samples; excited band {:.4}–{:.4} Hz; input zero force u₀ = {:.4e}.\n\n![residual against time](residual_time.svg)\n\n![operating-point map](residual_vs_region.svg)\n\n![loop](residual_loop.svg)",
+        w.half_width_samples,
+        w.half_width_s,
+        w.smoothing_half_width_samples,
+        w.excited_band_hz.0,
+        w.excited_band_hz.1,
+        w.input_zero
+    );
+    let table = |s: &mut String, title: &str, parts: &[Part]| {
+        let _ = writeln!(s, "\n## {title}\n\n| # | part | kind | from | to | share of gap | fraction | lift | rank | RMS before | RMS after |\n|---|---|---|---|---|---|---|---|---|---|---|");
         for (i, p) in parts.iter().enumerate() {
             let f = |o: Option<f64>| o.map_or(String::new(), |v| format!("{v:.4}"));
             let _ = writeln!(
                 s,
-                "| {i} | {} | {} | {} | {:.1} % | {:.1} % | {:.4e} | {:.4e} |",
+                "| {i} | {} | {} | {} | {} | {:.1} % | {:.1} % | {:.2} | {} | {:.4e} | {:.4e} |",
                 p.label,
+                p.kind.map_or("", RegionKind::name),
                 f(p.from),
                 f(p.to),
                 p.share * 100.0,
                 p.fraction * 100.0,
+                p.lift,
+                p.rank.map_or("—".to_owned(), |r| r.to_string()),
                 p.rms_before,
                 p.rms_after
             );
         }
     };
-    table(&mut s, "Time segments (s)", &d.location.time_segments);
-    table(&mut s, "Frequency bands (Hz)", &d.location.bands);
+    table(&mut s, "Operating regions", &loc.regions);
+    let _ = writeln!(s, "\n![regions](gap_by_region.svg)");
+    table(&mut s, "Time segments (s)", &loc.time_segments);
+    table(&mut s, "Frequency bands (Hz)", &loc.bands);
     let _ = writeln!(s, "\n![spectrum](residual_spectrum.svg)");
-    table(&mut s, "Operating regions", &d.location.regions);
-    let _ = writeln!(
-        s,
-        "\n![regions](gap_by_region.svg)\n\n![residual](residual_vs_region.svg)"
-    );
     let r = &d.residual_tests;
     let _ = writeln!(
         s,
