@@ -394,7 +394,7 @@ fn markdown(d: &Diagnosis) -> String {
             let _ = writeln!(
                 s,
                 "| {i} | {} | {} | {} | {} | {:.1} % | {:.1} % | {:.2} | {} | {:.4e} | {:.4e} |",
-                p.label,
+                p.label.replace('|', "\\|"),
                 p.kind.map_or("", RegionKind::name),
                 f(p.from),
                 f(p.to),
