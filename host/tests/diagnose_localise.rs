@@ -8,7 +8,7 @@ use plantlab_host::diagnose::localise::{
     Localisation, Localiser, RegionKind, Support, CONCENTRATED,
 };
 use plantlab_host::diagnose::model::Scales;
-use plantlab_host::diagnose::nominal::{fit_linear, zoh_discretise, DiscreteTf};
+use plantlab_host::diagnose::nominal::{fit_linear, zoh_discretise, DiscreteTf, Intersample};
 use plantlab_host::diagnose::report::add_report;
 use plantlab_host::diagnose::{diagnose, NominalSpec};
 use plantlab_host::output::Outputs;
@@ -61,7 +61,7 @@ fn plant_tf() -> DiscreteTf {
 fn localised(u: &[f64], y: Vec<f64>, nominal: &[f64]) -> Localisation {
     let rec = Record::new("constructed", DT_S, u.to_vec(), y);
     let scales = Scales::of(&rec);
-    let (model, _) = fit_linear(&rec, &scales).unwrap();
+    let (model, _, _) = fit_linear(&rec, &scales, &[Intersample::Zoh]).unwrap();
     let ctx = Context::new(model.structure.clone(), &rec, scales).starting_from(&model);
     Localiser::new(&rec, nominal, &ctx).localise(nominal)
 }
@@ -283,7 +283,7 @@ fn diagnosis_localisation(rec: Record, exact: Option<Vec<f64>>) -> Localisation 
     let whole = rec.clone();
     let parts = split(rec, None).unwrap();
     let scales = Scales::of(&parts.train);
-    let (model, _) = fit_linear(&parts.train, &scales).unwrap();
+    let (model, _, _) = fit_linear(&parts.train, &scales, &[Intersample::Zoh]).unwrap();
     let ctx = Context::new(model.structure.clone(), &parts.train, scales).starting_from(&model);
     let run = exact.unwrap_or_else(|| model.simulate(&whole).unwrap());
     let hold = parts.holdout;

@@ -1117,24 +1117,28 @@ fn diagnose_seed_plant(
     Ok((d, runs))
 }
 
-/// `fit` of every item, one worker per core with the items dealt out in turn (the results come
-/// back worker by worker); the items it cannot fit are left out.
-pub(crate) fn fit_dealt_out<T: Sync, R: Send>(
+/// `run` of every item, one worker per core with the items dealt out in turn, `done(k)` called
+/// with the count so far after each; the results in item order, the items it cannot run left
+/// out.
+pub(crate) fn dealt_out<T: Sync, R: Send>(
     items: &[T],
-    fit: impl Fn(&T) -> Option<R> + Sync,
+    run: impl Fn(&T) -> Option<R> + Sync,
+    done: &(dyn Fn(usize) + Sync),
 ) -> Vec<R> {
     let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let fit = &fit;
-    std::thread::scope(|scope| {
+    let (run, count) = (&run, &std::sync::atomic::AtomicUsize::new(0));
+    let mut results: Vec<(usize, R)> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..workers)
             .map(|w| {
                 scope.spawn(move || {
-                    items
-                        .iter()
-                        .skip(w)
-                        .step_by(workers)
-                        .filter_map(fit)
-                        .collect::<Vec<_>>()
+                    let mut out = Vec::new();
+                    for (i, item) in items.iter().enumerate().skip(w).step_by(workers) {
+                        if let Some(r) = run(item) {
+                            out.push((i, r));
+                        }
+                        done(count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                    }
+                    out
                 })
             })
             .collect();
@@ -1142,16 +1146,18 @@ pub(crate) fn fit_dealt_out<T: Sync, R: Send>(
             .into_iter()
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
-    })
+    });
+    results.sort_by_key(|(i, _)| *i);
+    results.into_iter().map(|(_, r)| r).collect()
 }
 
-/// `effects` fitted on `train` around `ctx` (they are independent: see [`fit_dealt_out`]).
+/// `effects` fitted on `train` around `ctx` (they are independent: see [`dealt_out`]).
 fn fit_in_parallel(
     effects: &[effects::Effect],
     ctx: &Context,
     train: &data::Record,
 ) -> Vec<effects::EffectFit> {
-    fit_dealt_out(effects, |&e| fit_effect(e, ctx, train))
+    dealt_out(effects, |&e| fit_effect(e, ctx, train), &|_| {})
 }
 
 /// The second effect of a pair: each of `runners_up` fitted on top of the verdict's model

@@ -515,7 +515,11 @@ pub(super) fn fit_all(
     train: &Record,
     sizes: &Sizes,
 ) -> Vec<SeedFit> {
-    super::fit_dealt_out(kinds, |&k| fit_effect(nominal, base, k, train, sizes))
+    super::dealt_out(
+        kinds,
+        |&k| fit_effect(nominal, base, k, train, sizes),
+        &|_| {},
+    )
 }
 
 /// A context of the linear family on `train` (for the flexible bound and the localisation's

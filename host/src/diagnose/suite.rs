@@ -846,39 +846,13 @@ pub fn run_suite(
     }
     let cases = cases(size);
     let total = cases.len();
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut results: Vec<(usize, CaseResult)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..workers)
-            .map(|w| {
-                let (cases, all, nominals, done) = (&cases, &all, &nominals, &done);
-                scope.spawn(move || {
-                    let mut out = Vec::new();
-                    for (i, case) in cases.iter().enumerate().skip(w).step_by(workers) {
-                        let Some(m) = all.iter().find(|m| m.name == case.plant) else {
-                            continue;
-                        };
-                        let Some(nominal) = nominals.get(case.plant) else {
-                            continue;
-                        };
-                        out.push((i, run_case(m, case, nominal)));
-                        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                        progress(k, total);
-                    }
-                    out
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    results.sort_by_key(|(i, _)| *i);
-    Ok(summarise(
-        results.into_iter().map(|(_, r)| r).collect(),
-        started.elapsed().as_secs_f64(),
-    ))
+    let run = |case: &Case| {
+        let m = all.iter().find(|m| m.name == case.plant)?;
+        let nominal = nominals.get(case.plant)?;
+        Some(run_case(m, case, nominal))
+    };
+    let results = super::dealt_out(&cases, run, &|k| progress(k, total));
+    Ok(summarise(results, started.elapsed().as_secs_f64()))
 }
 
 /// The confusion matrix as text: one row per truth, one column per verdict.

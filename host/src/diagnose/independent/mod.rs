@@ -733,33 +733,8 @@ pub fn run_tier(
 ) -> (Vec<IndependentResult>, f64) {
     let started = std::time::Instant::now();
     let total = cases.len();
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut results: Vec<(usize, IndependentResult)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..workers)
-            .map(|w| {
-                let done = &done;
-                scope.spawn(move || {
-                    let mut out = Vec::new();
-                    for (i, case) in cases.iter().enumerate().skip(w).step_by(workers) {
-                        out.push((i, run_case(case)));
-                        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                        progress(k, total);
-                    }
-                    out
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    results.sort_by_key(|(i, _)| *i);
-    (
-        results.into_iter().map(|(_, r)| r).collect(),
-        started.elapsed().as_secs_f64(),
-    )
+    let results = super::dealt_out(cases, |case| Some(run_case(case)), &|k| progress(k, total));
+    (results, started.elapsed().as_secs_f64())
 }
 
 /// A record as the CSV `plantlab diagnose --real` reads (`t`, `u`, `y`).
