@@ -11,16 +11,16 @@ use plantlab_host::reproduce::{reproduce_with, Seed, StudyOptions};
 
 mod common;
 
-/// CFA's accuracy with the short study's 1000 evaluations a stage, relative to the true
-/// friction. Measured at seeds 1–4 (the test runs seed 1): Fc within 1.5 %, Fs 2.0 %, σ0 3.0 %,
-/// σ1 3.1 %, σ2 8.2 % (seed 2; 0.5 % at seed 1). The Stribeck velocity ωs is not determined:
-/// the bump it shapes, Fs − Fc = 0.007 N·m, is seven times the samples' 1e-3 N·m noise and a
-/// few samples wide, and CFA lands anywhere from −33 % to +900 % (the search bound 0.05 rad/s);
-/// the test does not ask for it.
-const CFA_SHORT_ACCURACY: [(&str, f64); 5] = [
+/// CFA's accuracy with the short study's 2000 evaluations a stage, relative to the true
+/// friction. Measured at seed 1: Fc within 0.7 %, Fs 0.4 %, ωs 5.4 %, σ2 5.1 %, σ0 0.2 %,
+/// σ1 0.02 %; the noise-limited optimum itself has σ2 −3.2 %. ωs shapes a bump of
+/// Fs − Fc = 0.007 N·m, seven times the samples' 1e-3 N·m noise, and is the least determined;
+/// the tolerances leave room for other platforms.
+const CFA_SHORT_ACCURACY: [(&str, f64); 6] = [
     ("Fc", 0.04),
     ("Fs", 0.04),
-    ("σ2", 0.10),
+    ("ωs", 0.25),
+    ("σ2", 0.12),
     ("σ0", 0.04),
     ("σ1", 0.04),
 ];
@@ -73,7 +73,7 @@ fn shortened_study_identifies_tracks_and_reports_its_own_verdicts() {
     let cfa = outcome.by(Optimiser::Cfa).unwrap();
     assert_eq!(budgets.len(), 3, "CFA, GSO and PSO");
     assert!(
-        budgets.iter().all(|b| *b == [1000, 1000]),
+        budgets.iter().all(|b| *b == [2000, 2000]),
         "unequal budgets {budgets:?}"
     );
     for ((name, got), (_, want)) in params(&cfa.params).iter().zip(params(&truth)) {
@@ -113,6 +113,14 @@ fn shortened_study_identifies_tracks_and_reports_its_own_verdicts() {
         );
         assert!((0..2).all(|i| e.max_m[i].is_finite() && e.max_m[i] >= e.rms_m[i]));
     }
+    // MTJ as written (an integrator at zero error, bounded by the torque clamp) and the leaky
+    // variant beside it both track.
+    let leaky = outcome.leaky_mtj.rms_distance_m;
+    eprintln!("MTJ + MB, leaky: RMS ‖e‖ {:.4} mm", leaky * 1e3);
+    assert!(
+        leaky.is_finite() && leaky < 0.1 * open_loop,
+        "{leaky:.3e} m"
+    );
     // In-process the cost clock is host time: no MCU step cost is claimed.
     assert!(outcome.mcu_cost.is_none());
 
@@ -165,6 +173,7 @@ fn shortened_study_identifies_tracks_and_reports_its_own_verdicts() {
         "circle_tj_mb.csv",
         "circle_tj_rbf.csv",
         "circle_ct_mb.csv",
+        "circle_mtj_leaky_mb.csv",
         "real_joint1_pid.csv",
         "sim_to_real/report.md",
         "sim_to_real/diagnosis.json",

@@ -63,17 +63,33 @@ pub struct LuGreParams {
 }
 
 impl LuGreParams {
-    /// The seed-2 set (CFA column): Fc = 0.073, Fs = 0.08 N·m, ωs = 0.005 rad/s,
-    /// σ2 = 0.22 N·m·s/rad, σ0 = 3.13 N·m/rad, σ1 = 0.651 N·m·s/rad.
+    /// The seed-2 set (CFA column of Tables 6 and 7): Fc = 0.073, Fs = 0.08 N·m,
+    /// σ2 = 0.005 N·m·s/rad, ωs = 0.22 rad/s, σ0 = 3.13 N·m/rad, σ1 = 0.651 N·m·s/rad.
+    /// Table 6's columns run Fc, Fs, σ2, ωs: only this reading fits Fig. 5 (±0.15 N·m over
+    /// ±8 rad/s; σ2 = 0.22 would give 1.8 N·m at 8 rad/s). The home of these numbers: the
+    /// identification's truth, the compensators' model and `plants/arm*.toml` derive from it.
     pub const SEED2: Self = Self {
         stribeck: Stribeck {
             coulomb: 0.073,
             static_level: 0.08,
-            stribeck_velocity: 0.005,
-            viscous: 0.22,
+            stribeck_velocity: 0.22,
+            viscous: 0.005,
         },
         sigma0: 3.13,
         sigma1: 0.651,
+    };
+
+    /// The seed-2 set identified by GSO (Tables 6 and 7, GSO row): Fc = 0.072, Fs = 0.08 N·m,
+    /// σ2 = 0.006 N·m·s/rad, ωs = 0.22 rad/s, σ0 = 3.11 N·m/rad, σ1 = 0.652 N·m·s/rad.
+    pub const SEED2_GSO: Self = Self {
+        stribeck: Stribeck {
+            coulomb: 0.072,
+            static_level: 0.08,
+            stribeck_velocity: 0.22,
+            viscous: 0.006,
+        },
+        sigma0: 3.11,
+        sigma1: 0.652,
     };
 
     /// `z'` at bristle state `z` and velocity `w`.
@@ -103,6 +119,31 @@ mod tests {
             }
             let ss = p.stribeck.level(w) * w.signum() + p.stribeck.viscous * w;
             assert!((p.force(z, w) - ss).abs() < 1e-6, "ω {w}");
+        }
+    }
+
+    #[test]
+    fn seed2_friction_spans_the_papers_fig5() {
+        // Fig. 5: ±0.15 N·m over ±8 rad/s, the breakaway bump below 1 rad/s.
+        let s = LuGreParams::SEED2.stribeck;
+        let top = s.force(8.0);
+        assert!(top > 0.1 && top < 0.15, "{top}");
+        assert!(s.force(0.05) > s.force(1.0), "Stribeck dip");
+    }
+
+    #[test]
+    fn the_arm_plant_files_carry_the_seed2_friction() {
+        use crate::plant::PlantSpec;
+        for (name, text) in [
+            ("arm.toml", include_str!("../../plants/arm.toml")),
+            ("arm_worn.toml", include_str!("../../plants/arm_worn.toml")),
+        ] {
+            match PlantSpec::from_toml(text, name) {
+                Ok(PlantSpec::Arm(p)) => {
+                    assert_eq!(p.friction, Some(LuGreParams::SEED2), "{name}")
+                }
+                other => panic!("{name}: {other:?}"),
+            }
         }
     }
 }

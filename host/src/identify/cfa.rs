@@ -10,10 +10,12 @@
 //!
 //! The search runs in unit-cube coordinates (so `R·P` and `mean(best)` are scale-free), each
 //! cell keeps its new point only when it is better (greedy), and the evaluations of an iteration
-//! run in parallel.
+//! run in parallel. A coordinate that leaves the box is reflected back into it: clamped, it
+//! would sit on the face, where `R·P` (P = 0) and `best + V·(best − P)` (best on the face too)
+//! keep it, so a face of a flat direction would hold the search.
 
 use super::pso::UnitCubeSearch;
-use super::search_space::{check_setting, Bounds, OptimiseError, Optimum};
+use super::search_space::{check_setting, reflect_into_unit, Bounds, OptimiseError, Optimum};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -93,7 +95,7 @@ impl Cfa {
                                 2 => best[d] + v * (best[d] - mean_best),
                                 _ => rng.gen::<f64>(),
                             };
-                            t.clamp(0.0, 1.0)
+                            reflect_into_unit(t)
                         })
                         .collect()
                 })

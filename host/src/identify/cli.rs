@@ -70,8 +70,9 @@ pub enum Method {
         oe_evaluations: usize,
     },
     /// Seed-2 LuGre joint friction: static parameters (Fc, Fs, ωs, σ2) from 40 constant-velocity
-    /// torque samples, then σ0, σ1 from a pre-sliding response (constant torque below
-    /// breakaway), each stage by CFA, GSO and PSO at the same evaluation budget. The samples are
+    /// torque samples up to ±8 rad/s, then σ0, σ1 from a pre-sliding response (constant torque
+    /// below breakaway), each stage by CFA, GSO and PSO at the same evaluation budget in the
+    /// same box (ωs on a log axis). The samples are
     /// the seed's joint (its CFA values) with seeded noise (1e-3 N·m, 1e-5 rad). Prints the
     /// identified parameters and the best cost reached against evaluations.
     Lugre {

@@ -6,13 +6,21 @@
 //!
 //! Seed 2 gives no measured records, only its identified values. The identification problems
 //! here are the seed's experiments on a joint whose friction is the seed's CFA column, with
-//! seeded Gaussian measurement noise: the static samples at 40 velocities over ±0.5 rad/s, the
-//! pre-sliding record a constant torque below breakaway on a joint of inertia 1e-3 kg·m².
+//! seeded Gaussian measurement noise: the static samples at 40 velocities over the ±8 rad/s of
+//! the seed's Fig. 5, the pre-sliding record a constant torque below breakaway on a joint of
+//! inertia 1e-3 kg·m².
+//!
+//! The static search runs, for every optimiser alike, over `[Fc, Fs, log10 ωs, σ2]`
+//! ([`static_params`]): ωs spans three decades (1e-3..2 rad/s), and on a linear axis nine
+//! tenths of its range lie above the seed's 0.22 rad/s. Near both ends of that range the cost is
+//! flat in ωs (the Stribeck bump vanishes, or becomes a constant offset), so a search whose
+//! points stick to the box's faces stops there; CFA reflects at the faces for that reason.
 
 use super::cfa::Cfa;
 use super::gso::Gso;
 use super::pso::Pso;
 use super::search_space::{Bounds, OptimiseError, Optimum};
+use plantlab_hil::effects::friction::LuGreParams;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -23,7 +31,7 @@ use serde::Serialize;
 pub struct LuGre {
     /// Coulomb level Fc, N·m (N on a linear axis).
     pub fc: f64,
-    /// Static (breakaway) level Fs, N·m.
+    /// Static (breakaway) level Fs ≥ Fc, N·m.
     pub fs: f64,
     /// Stribeck velocity ωs, rad/s.
     pub ws: f64,
@@ -36,15 +44,23 @@ pub struct LuGre {
 }
 
 impl LuGre {
-    /// The seed's CFA-identified joint friction.
-    pub const SEED2_CFA: LuGre = LuGre {
-        fc: 0.073,
-        fs: 0.08,
-        ws: 0.005,
-        sigma0: 3.13,
-        sigma1: 0.651,
-        sigma2: 0.22,
-    };
+    /// The seed's CFA-identified joint friction: the simulated arm's ([`LuGreParams::SEED2`]).
+    pub const SEED2_CFA: LuGre = LuGre::from_plant(&LuGreParams::SEED2);
+
+    /// The seed's GSO-identified joint friction (Tables 6 and 7, GSO row).
+    pub const SEED2_GSO: LuGre = LuGre::from_plant(&LuGreParams::SEED2_GSO);
+
+    /// The same friction in the simulated plant's form.
+    pub const fn from_plant(p: &LuGreParams) -> LuGre {
+        LuGre {
+            fc: p.stribeck.coulomb,
+            fs: p.stribeck.static_level,
+            ws: p.stribeck.stribeck_velocity,
+            sigma0: p.sigma0,
+            sigma1: p.sigma1,
+            sigma2: p.stribeck.viscous,
+        }
+    }
 
     /// The Stribeck level `g(ω)`.
     pub fn stribeck(&self, w: f64) -> f64 {
@@ -77,29 +93,42 @@ impl LuGre {
     }
 }
 
-/// Constant-velocity friction samples: `(ω rad/s, τ N·m)`.
+/// Lowest and highest speed of the constant-velocity samples, rad/s (the top is the seed's
+/// Fig. 5 axis).
+pub const STATIC_SPEED_RAD_S: (f64, f64) = (1e-3, 8.0);
+
+/// Constant-velocity friction samples: `(ω rad/s, τ N·m)`, 20 log-spaced speeds over
+/// [`STATIC_SPEED_RAD_S`], both directions.
 pub fn static_samples(truth: &LuGre, noise_nm: f64, seed: u64) -> Vec<(f64, f64)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, noise_nm.max(0.0)).unwrap_or_else(|_| unreachable!());
+    let (lo, hi) = STATIC_SPEED_RAD_S;
     (0..40)
         .map(|i| {
-            // Log-spaced magnitudes from 1e-4 to 0.5 rad/s, both directions.
-            let mag = 1e-4 * (5e3f64).powf((i / 2) as f64 / 19.0);
+            let mag = lo * (hi / lo).powf((i / 2) as f64 / 19.0);
             let w = if i % 2 == 0 { mag } else { -mag };
             (w, truth.steady_state(w) + noise.sample(&mut rng))
         })
         .collect()
 }
 
-/// Sum of squared torque errors of the Stribeck curve `[Fc, Fs, ωs, σ2]` on `samples`.
+/// The friction at a point `[Fc, Fs, log10 ωs, σ2]` of the static search
+/// ([`static_bounds`]), its dynamic part from `dynamic`.
+pub fn static_params(x: &[f64], dynamic: &LuGre) -> LuGre {
+    let at = |i: usize| x.get(i).copied().unwrap_or(f64::NAN);
+    LuGre {
+        fc: at(0),
+        fs: at(1),
+        ws: 10f64.powf(at(2)),
+        sigma2: at(3),
+        ..*dynamic
+    }
+}
+
+/// Sum of squared torque errors of the Stribeck curve at the static-search point `x`
+/// ([`static_params`]) on `samples`.
 pub fn static_cost(x: &[f64], samples: &[(f64, f64)]) -> f64 {
-    let l = LuGre {
-        fc: x[0],
-        fs: x[1],
-        ws: x[2],
-        sigma2: x[3],
-        ..LuGre::SEED2_CFA
-    };
+    let l = static_params(x, &LuGre::SEED2_CFA);
     samples
         .iter()
         .map(|&(w, t)| (t - l.steady_state(w)).powi(2))
@@ -161,21 +190,26 @@ pub const STATIC_NOISE_NM: f64 = 1e-3;
 /// Noise of the pre-sliding angle, rad.
 pub const PRESLIDING_NOISE_RAD: f64 = 1e-5;
 
-/// Search box of the static parameters `[Fc, Fs, ωs, σ2]`.
+/// Search box of the static parameters `[Fc N·m, Fs N·m, log10(ωs / 1 rad/s), σ2 N·m·s/rad]`:
+/// Fc 0.01..0.2, Fs 0.01..0.3, ωs 1e-3..2 rad/s, σ2 up to 0.1 N·m·s/rad (0.8 N·m at 8 rad/s,
+/// near the joints' 1 N·m limit); the seed's values (Table 6) lie inside.
 pub fn static_bounds() -> Bounds {
     Bounds::new([
-        ("Fc", 0.01, 0.2),
-        ("Fs", 0.01, 0.3),
-        ("ws", 1e-4, 0.05),
-        ("sigma2", 0.0, 1.0),
+        ("Fc_nm", 0.01, 0.2),
+        ("Fs_nm", 0.01, 0.3),
+        ("log10_ws_rad_s", -3.0, 2f64.log10()),
+        ("sigma2_nm_s_per_rad", 0.0, 0.1),
     ])
     .unwrap_or_else(|_| unreachable!("constant bounds are valid"))
 }
 
 /// Search box of the dynamic parameters `[σ0, σ1]`.
 pub fn dynamic_bounds() -> Bounds {
-    Bounds::new([("sigma0", 0.1, 20.0), ("sigma1", 0.0, 5.0)])
-        .unwrap_or_else(|_| unreachable!("constant bounds are valid"))
+    Bounds::new([
+        ("sigma0_nm_per_rad", 0.1, 20.0),
+        ("sigma1_nm_s_per_rad", 0.0, 5.0),
+    ])
+    .unwrap_or_else(|_| unreachable!("constant bounds are valid"))
 }
 
 /// The optimisers compared on the seed-2 problem.
@@ -262,13 +296,7 @@ pub fn identify_seed2(evaluations: usize, seed: u64) -> Result<Vec<Seed2Run>, Op
         .map(|&optimiser| {
             let static_cost = |x: &[f64]| static_cost(x, &samples);
             let s = optimiser.minimise(&static_bounds(), &static_cost, evaluations, seed)?;
-            let static_part = LuGre {
-                fc: s.x[0],
-                fs: s.x[1],
-                ws: s.x[2],
-                sigma2: s.x[3],
-                ..truth
-            };
+            let static_part = static_params(&s.x, &truth);
             let dyn_cost = |x: &[f64]| dynamic_cost(x, &static_part, &measured);
             let d = optimiser.minimise(&dynamic_bounds(), &dyn_cost, evaluations, seed)?;
             Ok(Seed2Run {
@@ -414,7 +442,8 @@ mod tests {
     fn steady_state_is_the_stribeck_curve() {
         let l = LuGre::SEED2_CFA;
         assert!((l.steady_state(1e-6) - l.fs).abs() < 1e-6);
-        assert!((l.steady_state(-0.5) + l.fc + 0.5 * l.sigma2).abs() < 1e-12);
+        // Far past ωs only Coulomb and viscous friction remain.
+        assert!((l.steady_state(-8.0) + l.fc + 8.0 * l.sigma2).abs() < 1e-12);
         // Sliding at constant velocity, the dynamic model settles on the steady-state curve.
         let (mut z, mut f) = (0.0, 0.0);
         // 50 s: twenty bristle time constants g/(σ0·|ω|) = 2.6 s.
@@ -425,15 +454,21 @@ mod tests {
     }
 
     #[test]
-    fn presliding_settles_at_torque_over_stiffness() {
-        let theta = presliding_response(&LuGre::SEED2_CFA);
+    fn presliding_stays_between_the_bristle_and_the_relaxed_deflection() {
+        let l = LuGre::SEED2_CFA;
+        let theta = presliding_response(&l);
         let end = *theta.last().unwrap();
-        let expected = PRESLIDING_TORQUE_NM / LuGre::SEED2_CFA.sigma0;
-        // Still creeping towards it at 0.5 s (the bristles relax while the joint drifts).
+        // The bristles hold σ0·z ≤ τ (no overshoot: the bristle mode is overdamped,
+        // σ1 / (2·√(σ0·J)) ≈ 5.8), and while the joint moves they relax, dz/dθ = 1 − σ0·z/g ≥
+        // 1 − τ/Fc: the angle ends between the bristle deflection τ/σ0 and τ/(σ0·(1 − τ/Fc)).
+        let bristle = PRESLIDING_TORQUE_NM / l.sigma0;
+        let relaxed = bristle / (1.0 - PRESLIDING_TORQUE_NM / l.fc);
         assert!(
-            (end - expected).abs() < 0.1 * expected,
-            "{end} vs {expected}"
+            end > 0.9 * bristle && end < relaxed,
+            "{end}: {bristle}..{relaxed}"
         );
+        // Still creeping at 0.5 s, never back: the slow pole σ0/σ1 ≈ 4.8 /s.
+        assert!(theta.windows(2).all(|w| w[1] >= w[0] - 1e-15));
     }
 
     #[test]
@@ -448,7 +483,9 @@ mod tests {
     fn costs_vanish_at_the_truth() {
         let l = LuGre::SEED2_CFA;
         let s = static_samples(&l, 0.0, 1);
-        assert!(static_cost(&[l.fc, l.fs, l.ws, l.sigma2], &s) < 1e-24);
+        let x = [l.fc, l.fs, l.ws.log10(), l.sigma2];
+        assert!(static_cost(&x, &s) < 1e-24);
+        assert!((static_params(&x, &l).ws / l.ws - 1.0).abs() < 1e-12);
         let m = presliding_samples(&l, 0.0, 1);
         assert!(dynamic_cost(&[l.sigma0, l.sigma1], &l, &m) < 1e-24);
     }

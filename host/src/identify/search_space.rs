@@ -97,6 +97,20 @@ impl Bounds {
     }
 }
 
+/// A unit-cube coordinate folded back into `0..=1` by reflection at the faces (`−0.2 → 0.2`,
+/// `1.3 → 0.7`, `2.4 → 0.4`): keeps a search inside the box without piling points on its faces.
+pub fn reflect_into_unit(t: f64) -> f64 {
+    if !t.is_finite() {
+        return 0.5;
+    }
+    let r = t.rem_euclid(2.0);
+    if r > 1.0 {
+        2.0 - r
+    } else {
+        r
+    }
+}
+
 /// The best point an optimiser found, how it got there, and whether it met its stopping rule.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Optimum {
@@ -205,6 +219,21 @@ mod tests {
             hi: vec![1.0],
         };
         assert!(matches!(b.validate(), Err(BoundsError::Lengths { .. })));
+    }
+
+    #[test]
+    fn reflection_folds_into_the_unit_interval() {
+        for (t, want) in [
+            (0.3, 0.3),
+            (-0.2, 0.2),
+            (1.3, 0.7),
+            (2.4, 0.4),
+            (-1.5, 0.5),
+            (1.0, 1.0),
+        ] {
+            assert!((reflect_into_unit(t) - want).abs() < 1e-12, "{t}");
+        }
+        assert_eq!(reflect_into_unit(f64::NAN), 0.5);
     }
 
     #[test]

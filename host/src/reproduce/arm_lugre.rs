@@ -42,7 +42,7 @@ pub const TASK_LSB_M: f64 = 1e-6;
 
 /// Cost evaluations per identification stage (full study: as `plantlab identify lugre`).
 const EVALUATIONS_FULL: usize = 4000;
-const EVALUATIONS_SHORT: usize = 1000;
+const EVALUATIONS_SHORT: usize = 2000;
 /// Laps of the circle.
 const LAPS_FULL: f64 = 2.0;
 const LAPS_SHORT: f64 = 0.5;
@@ -52,6 +52,14 @@ const COST_STEPS: usize = 1000;
 const JOINT_RUN_FULL_S: f64 = 20.0;
 const JOINT_RUN_SHORT_S: f64 = 6.0;
 const BLOCK: usize = 5;
+
+/// MTJ's weight on the previous step's torque at zero error, as the seed writes it (Eq. 27):
+/// `k_i = exp(−(|e_i|/e_max,i + |ė_i|/ė_max,i))`, so at rest on the path the delayed torque
+/// is carried whole and the law integrates `Jᵀ(Kp·e + Kd·ė)`.
+pub const MTJ_K_MAX: f32 = 1.0;
+/// A leaky MTJ shown beside it (not the seed's): the weight scaled by 0.9, a first-order lag
+/// of about 10 steps whose low-frequency gain is 1/(1 − 0.9) = 10 times TJ's.
+pub const MTJ_K_MAX_LEAKY: f32 = 0.9;
 
 /// The four laws of the seed's comparison.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,15 +107,22 @@ impl TaskLaw {
     /// model-based compensator: joint counts and torque counts of the plant
     /// ([`ArmParams::seed2`]), 1 µm reference counts, Kp 400 N/m and Kd 8 N·s/m for the
     /// Jacobian laws; computed torque with acceleration gains 400 /s² and 40 /s (critically
-    /// damped at 20 rad/s) on the link model with the rotor inertias folded in.
+    /// damped at 20 rad/s) on the link model with the rotor inertias folded in. MTJ weights
+    /// the delayed torque as the seed writes it ([`MTJ_K_MAX`]).
     pub fn config(self, friction: LuGreParams) -> ControllerConfig {
+        self.config_with_mtj_k_max(friction, MTJ_K_MAX)
+    }
+
+    /// [`TaskLaw::config`] with MTJ's delayed-torque weight scaled by `mtj_k_max` (0..=1;
+    /// the other laws have none).
+    pub fn config_with_mtj_k_max(self, friction: LuGreParams, mtj_k_max: f32) -> ControllerConfig {
         let model_based = FrictionCompensation::LuGre(friction);
         let (law, compensation) = match self {
             TaskLaw::MtjModelBased => (
                 TaskSpaceLaw::ModifiedTransposeJacobian {
                     e_max_m: [2e-3, 2e-3],
                     e_dot_max_m_s: [2e-2, 2e-2],
-                    k_max: 0.9,
+                    k_max: mtj_k_max,
                 },
                 model_based,
             ),
@@ -226,14 +241,14 @@ pub struct TrackingRun {
     pub stats: RunStats,
 }
 
-/// Run `law` with `friction` in its compensator for `steps` periods on the seed arm, starting at
-/// rest on the circle's first point. The reference goes to the firmware in [`TASK_LSB_M`]
-/// counts; the returned samples hold it in m.
+/// Run `law` configured as `config` (e.g. [`TaskLaw::config`]) for `steps` periods on the
+/// seed arm, starting at rest on the circle's first point. The reference goes to the firmware
+/// in [`TASK_LSB_M`] counts; the returned samples hold it in m.
 pub fn track(
     session: &mut Session,
     firmware: &FirmwareChoice,
     law: TaskLaw,
-    friction: LuGreParams,
+    config: &ControllerConfig,
     steps: usize,
     seed: u64,
 ) -> anyhow::Result<TrackingRun> {
@@ -256,7 +271,7 @@ pub fn track(
         response_timeout: firmware.response_timeout(),
     };
     let mut samples = Vec::with_capacity(steps);
-    let stats = session.run(&law.config(friction), &mut arm, &reference, &opts, |s| {
+    let stats = session.run(config, &mut arm, &reference, &opts, |s| {
         let mut s = *s;
         s.r[0] /= scale;
         s.r[1] /= scale;
@@ -317,6 +332,8 @@ pub struct Seed2Outcome {
     pub identified: Vec<IdentifiedFriction>,
     /// Task-space errors of each law, in [`TaskLaw::ALL`] order.
     pub tracking: Vec<(TaskLaw, TaskErrors)>,
+    /// Task-space errors of MTJ + MB with the leaky weight [`MTJ_K_MAX_LEAKY`] (not ranked).
+    pub leaky_mtj: TaskErrors,
     /// Step cost of each law on the MCU, when measured.
     pub mcu_cost: Option<Vec<(TaskLaw, McuCost)>>,
     /// The sim-to-real verdict (effect name).
@@ -380,6 +397,7 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Seed2Outcome> {
     let firmware = session.describe();
     study.note(&format!("firmware: {firmware}"));
     let runs = tracking(study, &mut session, friction, &firmware)?;
+    let leaky_mtj = leaky_mtj(study, &mut session, friction, &firmware, &runs)?;
     let mcu_cost = step_costs(study, &session, &runs, friction)?;
     let verdict = sim_to_real(study, &mut session, &firmware)?;
     fidelity(study);
@@ -395,6 +413,7 @@ pub fn run_study(study: &mut Study) -> anyhow::Result<Seed2Outcome> {
             })
             .collect(),
         tracking: runs.iter().map(|r| (r.law, r.errors)).collect(),
+        leaky_mtj,
         mcu_cost,
         verdict,
     })
@@ -459,25 +478,40 @@ fn identification(study: &mut Study) -> anyhow::Result<Vec<Seed2Run>> {
     study.paragraph(&format!(
         "The seed gives no measured records, only its identified values. Its two experiments \
          are repeated on a joint whose friction is the seed's CFA column: the Stribeck curve \
-         from constant-velocity torques at 40 velocities over ±0.5 rad/s (noise {:.0e} N·m), \
+         from constant-velocity torques at 40 velocities, {:.0e} to {} rad/s both ways (the \
+         seed's Fig. 5 axis; noise {:.0e} N·m), \
          then σ0, σ1 from the angle under a constant {} N·m torque below breakaway (inertia \
          {:.0e} kg·m², noise {:.0e} rad). Each optimiser gets {evaluations} cost evaluations \
          a stage (the seed's own budget is not legible); cost `Σ(τ_measured − τ_model)²` \
          (static) and `Σ(θ_measured − θ_model)²` (dynamic). GSO with the seed's legible \
          settings (50 agents, ρ 0.4, γ 0.3, nt 4, β 0.05, s 0.03). PSO is shown for reference.",
+        lugre::STATIC_SPEED_RAD_S.0,
+        lugre::STATIC_SPEED_RAD_S.1,
         lugre::STATIC_NOISE_NM,
         lugre::PRESLIDING_TORQUE_NM,
         lugre::PRESLIDING_INERTIA,
         lugre::PRESLIDING_NOISE_RAD
     ));
-    let seed_gso = LuGre {
-        fc: 0.072,
-        fs: 0.08,
-        ws: 0.006,
-        sigma0: 3.11,
-        sigma1: 0.652,
-        sigma2: 0.22,
+    let axes = |b: &crate::identify::search_space::Bounds| -> String {
+        b.names
+            .iter()
+            .zip(b.lo.iter().zip(&b.hi))
+            .map(|(n, (lo, hi))| format!("`{n}` {lo:.3}..{hi:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     };
+    study.paragraph(&format!(
+        "Every optimiser searches the same box on the same axes, static: {}; dynamic: {}. \
+         ωs is searched on a log axis because it spans three decades (on a linear axis nine \
+         tenths of the range lie above the seed's 0.22 rad/s). Near both ends of that range \
+         the cost is flat in ωs (the bump vanishes, or becomes an offset), and a search whose \
+         points stick to the faces of the box stops there with σ2 on its face too: CFA \
+         reflects a coordinate that leaves the box back into it (clamped, `R·P` and \
+         `best + V·(best − P)` keep it on the face).",
+        axes(&lugre::static_bounds()),
+        axes(&lugre::dynamic_bounds()),
+    ));
+    let seed_gso = LuGre::SEED2_GSO;
     let seed_cfa = LuGre::SEED2_CFA;
     let run = |o: Optimiser| runs.iter().find(|r| r.optimiser == o);
     let (Some(cfa), Some(gso), Some(pso)) = (
@@ -626,14 +660,10 @@ fn gso_budget_check(study: &mut Study, evaluations: usize, cfa: &LuGre) -> anyho
         let budget = evaluations * factor;
         study.note(&format!("GSO static stage with {budget} evaluations"));
         let o = Optimiser::Gso.minimise(&lugre::static_bounds(), &cost, budget, seed)?;
-        let [fc, fs, ws, sigma2] = [0, 1, 2, 3].map(|i| o.x.get(i).copied().unwrap_or(f64::NAN));
-        let params = LuGre {
-            fc,
-            fs,
-            ws,
-            sigma2,
-            ..*cfa
-        };
+        let params = lugre::static_params(&o.x, cfa);
+        let LuGre {
+            fc, fs, ws, sigma2, ..
+        } = params;
         let (gap, gap_at) = largest_deviation(&params, cfa);
         if gap <= 0.2 && closed_at.is_none() {
             closed_at = Some(budget);
@@ -694,12 +724,7 @@ fn tracking(
     friction: LuGreParams,
     firmware: &str,
 ) -> anyhow::Result<Vec<TrackingRun>> {
-    let laps = if study.is_short() {
-        LAPS_SHORT
-    } else {
-        LAPS_FULL
-    };
-    let steps = (laps * CIRCLE_PERIOD_S / DT_S).round() as usize;
+    let (laps, steps) = tracking_length(study);
     let links = ArmParams::seed2().link_length_m;
     let mut runs = Vec::new();
     for law in TaskLaw::ALL {
@@ -708,33 +733,61 @@ fn tracking(
             session,
             &study.opts.firmware,
             law,
-            friction,
+            &law.config(friction),
             steps,
             study.opts.seed,
         )?;
-        let meta = RunMeta {
-            plant: "arm".into(),
-            case: format!("circle_{}", law.file_stem()),
-            firmware: firmware.into(),
-            dt_s: DT_S,
-            seed: study.opts.seed,
-            effects: "none".into(),
-            units: (
-                "N·m".into(),
-                "rad (y0, y1: joint angles; r0, r1: tip reference x, y in m)".into(),
-            ),
-        };
+        let meta = circle_meta(study, &format!("circle_{}", law.file_stem()), firmware);
         let name = format!("circle_{}.csv", law.file_stem());
         study.run_csv(&name, meta, 2, 2, &run.samples, &run.stats)?;
         runs.push(run);
     }
+    tracking_report(study, &runs, friction, laps, links)?;
+    Ok(runs)
+}
+
+/// Laps of the circle and control periods of each tracking run.
+fn tracking_length(study: &Study) -> (f64, usize) {
+    let laps = if study.is_short() {
+        LAPS_SHORT
+    } else {
+        LAPS_FULL
+    };
+    (laps, (laps * CIRCLE_PERIOD_S / DT_S).round() as usize)
+}
+
+/// The run header of a circle run called `case`.
+fn circle_meta(study: &Study, case: &str, firmware: &str) -> RunMeta {
+    RunMeta {
+        plant: "arm".into(),
+        case: case.into(),
+        firmware: firmware.into(),
+        dt_s: DT_S,
+        seed: study.opts.seed,
+        effects: "none".into(),
+        units: (
+            "N·m".into(),
+            "rad (y0, y1: joint angles; r0, r1: tip reference x, y in m)".into(),
+        ),
+    }
+}
+
+/// The tracking section: the four laws' errors, the ranking against the seed's, the paths.
+fn tracking_report(
+    study: &mut Study,
+    runs: &[TrackingRun],
+    friction: LuGreParams,
+    laps: f64,
+    links: [f64; 2],
+) -> anyhow::Result<()> {
     study.section("Task-space tracking: MTJ + MB, TJ + MB, TJ + RBF, CT + MB");
     study.paragraph(&format!(
         "The seed's trajectory is not legible; the tip follows a circle of radius {} m about \
          ({}, {}) m, one lap in {} s ({}, starting at rest on the circle), at 1 kHz. \
          The model-based compensators use the CFA-identified friction above (σ0 {:.3}, σ1 \
          {:.3}, Fc {:.4}, Fs {:.4}, ωs {:.4}, σ2 {:.4}). TJ and MTJ: Kp 400 N/m, Kd 8 N·s/m; \
-         MTJ weights the previous step's torque by `0.9·exp(−(|e|/2 mm + |ė|/20 mm/s))`; \
+         MTJ weights the previous step's torque by `exp(−(|e|/2 mm + |ė|/20 mm/s))` as the \
+         seed writes it; \
          RBF: 25 Gaussians per joint over ±3 rad/s, adapted online; CT: acceleration gains \
          400 /s², 40 /s on the link model with the rotor inertias folded in (H12 too large \
          by 2.5e-3 kg·m²). Errors are `xd − x` with x from the measured joint angles (the \
@@ -877,7 +930,49 @@ fn tracking(
         "Task-space tracking errors (seed Fig. 7)",
         &[error_panel(0, "x"), error_panel(1, "y")],
     )?;
-    Ok(runs)
+    Ok(())
+}
+
+/// MTJ + MB again with the leaky weight [`MTJ_K_MAX_LEAKY`], beside the as-written law (not
+/// ranked): its task-space errors.
+fn leaky_mtj(
+    study: &mut Study,
+    session: &mut Session,
+    friction: LuGreParams,
+    firmware: &str,
+    runs: &[TrackingRun],
+) -> anyhow::Result<TaskErrors> {
+    let (_, steps) = tracking_length(study);
+    study.note("tracking: MTJ + MB, leaky weight");
+    let law = TaskLaw::MtjModelBased;
+    let config = law.config_with_mtj_k_max(friction, MTJ_K_MAX_LEAKY);
+    let run = track(
+        session,
+        &study.opts.firmware,
+        law,
+        &config,
+        steps,
+        study.opts.seed,
+    )?;
+    let case = "circle_mtj_leaky_mb";
+    let meta = circle_meta(study, case, firmware);
+    study.run_csv(&format!("{case}.csv"), meta, 2, 2, &run.samples, &run.stats)?;
+    let rms_mm = |law: TaskLaw| {
+        runs.iter()
+            .find(|r| r.law == law)
+            .map_or(f64::NAN, |r| r.errors.rms_distance_m * 1e3)
+    };
+    study.paragraph(&format!(
+        "MTJ as written carries the previous torque whole at zero error (k = {MTJ_K_MAX}), an \
+         integrator of `Jᵀ(Kp·e + Kd·ė)`; the clamp to the torque limit bounds it. Beside it, \
+         not ranked: a leaky MTJ with k scaled by {MTJ_K_MAX_LEAKY} (about 10× TJ's \
+         low-frequency gain) tracks with RMS ‖e‖ {:.4} mm, against {:.4} mm for MTJ as \
+         written and {:.4} mm for TJ + MB. Run: `{case}.csv`.",
+        run.errors.rms_distance_m * 1e3,
+        rms_mm(TaskLaw::MtjModelBased),
+        rms_mm(TaskLaw::TjModelBased),
+    ));
+    Ok(run.errors)
 }
 
 fn step_costs(
@@ -984,7 +1079,7 @@ fn qemu_costs(study: &Study, friction: LuGreParams) -> anyhow::Result<Vec<(TaskL
                 &mut session,
                 &choice,
                 law,
-                friction,
+                &law.config(friction),
                 COST_STEPS,
                 study.opts.seed,
             )?;
@@ -1024,8 +1119,8 @@ fn fidelity(study: &mut Study) {
         ("LuGre joint friction", AsWritten, ""),
         (
             "identified Fc, Fs, σ2, ωs, σ0, σ1 (Tables 6–7)",
-            Substituted,
-            "read as ωs = 0.005, σ2 = 0.22, which Fig. 5 (±8 rad/s, ±0.15 N·m) contradicts",
+            AsWritten,
+            "Table 6's columns read Fc, Fs, σ2, ωs, the reading Fig. 5 (±8 rad/s, ±0.15 N·m) fits",
         ),
         (
             "CFA and GSO identification, static then dynamic stage",
@@ -1034,8 +1129,8 @@ fn fidelity(study: &mut Study) {
         ),
         (
             "MTJ τ = Jᵀ(Kp·e + Kd·ė) + k·τ(t − Δt)",
-            Substituted,
-            "k scaled by k_max = 0.9 (a leaky integrator), not as written",
+            AsWritten,
+            "a leaky variant (k scaled by 0.9) is shown beside it, outside the ranking",
         ),
         (
             "TJ, computed torque, adaptive RBF compensator",
