@@ -1146,10 +1146,12 @@ const AT_BOUND: f64 = 1e-3;
 const MIN_SHARE_AFFECTED: f64 = 0.01;
 
 /// Why the fitted effect `fit` is not identifiable from the training record `train` in `ctx`,
-/// if it is not: a searched parameter at its search bound (the record puts it beyond the
-/// searched range: an open saturation limit aside, which is a limit the record never reached),
-/// a saturation that clips or a dead zone that holds under 1 % of the training samples, a
-/// resonance above the band the input excites, the longest delay searched.
+/// if it is not: a saturation that clips or a dead zone that holds under 1 % of the training
+/// samples, a resonance above the band the input excites or with its frequency or damping at
+/// the search bound, the longest delay searched, or another effect's searched parameter at the
+/// lower edge of its box (where the effect, or its rate-dependent part, vanishes: the record
+/// does not show it). A size at the upper edge is an effect larger than the search, still the
+/// effect.
 pub fn unidentifiable(fit: &EffectFit, ctx: &Context, train: &Record) -> Option<String> {
     let unit = &fit.search.unit;
     let at_bound = |j: usize| {
@@ -1162,9 +1164,6 @@ pub fn unidentifiable(fit: &EffectFit, ctx: &Context, train: &Record) -> Option<
     let s = &fit.fitted.model.structure;
     match fit.effect {
         Effect::Saturation => {
-            if unit.iter().any(|&p| p >= 1.0 - AT_BOUND) {
-                return Some("a limit at the search bound (45 % of the range inward)".into());
-            }
             let (lo, hi, x) = match (&s.input, &s.output) {
                 (InputMap::Saturation { lo, hi }, _) => (*lo, *hi, &train.u),
                 (_, OutputMap::Clip { lo, hi }) => (*lo, *hi, &train.y),
@@ -1179,9 +1178,6 @@ pub fn unidentifiable(fit: &EffectFit, ctx: &Context, train: &Record) -> Option<
             })
         }
         Effect::DeadZone => {
-            if at_bound(0) || unit.get(1).is_some_and(|&p| p >= 1.0 - AT_BOUND) {
-                return Some("its centre or width at the search bound".into());
-            }
             let InputMap::DeadZone { center, width } = s.input else {
                 return None;
             };
@@ -1194,8 +1190,7 @@ pub fn unidentifiable(fit: &EffectFit, ctx: &Context, train: &Record) -> Option<
             })
         }
         Effect::Resonance => {
-            let params = &fit.params;
-            if let Some(&f) = params.get("frequency_hz") {
+            if let Some(&f) = fit.params.get("frequency_hz") {
                 if f > ctx.excited_hz {
                     return Some(format!(
                         "at {f:.4} Hz, above the {:.4} Hz the input excites",
@@ -1207,11 +1202,13 @@ pub fn unidentifiable(fit: &EffectFit, ctx: &Context, train: &Record) -> Option<
                 .any(at_bound)
                 .then(|| "its frequency or damping at the search bound".into())
         }
-        Effect::Delay => (fit.search.variant + 1 == MAX_EXTRA_DELAY)
-            .then(|| format!("{MAX_EXTRA_DELAY} samples, the longest searched")),
-        _ => (0..unit.len())
-            .any(at_bound)
-            .then(|| "a searched parameter at its search bound".into()),
+        Effect::Delay => (fit.search.variant + 1 == MAX_EXTRA_DELAY).then(|| {
+            format!("{MAX_EXTRA_DELAY} samples, the longest searched")
+        }),
+        _ => unit
+            .iter()
+            .any(|&p| p <= AT_BOUND)
+            .then(|| "a searched parameter at the lower edge of its search box, where the effect vanishes".into()),
     }
 }
 
