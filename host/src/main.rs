@@ -140,38 +140,7 @@ enum Command {
     /// The diagnosis checked blind: simulated machines with withheld effects, a confusion matrix,
     /// accuracy, false attributions, gap reduction, parameter recovery and calibration.
     #[command(after_help = EXIT_CODES)]
-    DiagnoseSuite {
-        /// The tiers: `seed` (the seed plants with withheld effects, played by hil-sim), or
-        /// `independent` (the tier's own continuous-time machines, effects and experiments).
-        #[arg(long, value_enum, default_value_t)]
-        tier: TierChoice,
-        /// The reduced suite (seed: one machine, one level, one excitation, about 14 cases;
-        /// independent: one case of each kind, 18 cases).
-        #[arg(long)]
-        reduced: bool,
-        /// Also print one line per case (truth, verdict, reduction, reason).
-        #[arg(long)]
-        cases: bool,
-        /// Write every case and the figures as JSON (plantlab.diagnose_tiers/1: each tier's
-        /// figures, the seed suite's plantlab.diagnose_suite/1 and the independent results) to
-        /// FILE.
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// Diagnose case N of one tier alone (its index in the `--cases` listing) and write into
-        /// --report DIR its records (seed: `case.csv`; independent: `train.csv`, `holdout.csv`
-        /// when it has one, and `nominal.toml`, to re-run `plantlab diagnose` by hand) and its
-        /// diagnosis report.
-        #[arg(long, requires = "report")]
-        case: Option<usize>,
-        /// The folder of `--case`'s records and report; without `--case`, of the reliability
-        /// diagram (`reliability.svg`).
-        #[arg(long)]
-        report: Option<PathBuf>,
-        /// The nominal of every case: a linear model identified on a clean run, or the
-        /// machine's seed plant without the effect.
-        #[arg(long, value_enum, default_value_t)]
-        nominal: diagnose::suite::SuiteNominal,
-    },
+    DiagnoseSuite(SuiteOptions),
     /// Re-run a seed paper's whole study (identify, design, HIL runs, comparison with the
     /// paper, sim-to-real diagnosis) into OUT/report.md with plots, CSV runs and TOML models.
     #[command(after_help = EXIT_CODES)]
@@ -373,23 +342,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Diagnose(args) => run_diagnose(args),
-        Command::DiagnoseSuite {
-            tier,
-            reduced,
-            cases,
-            json,
-            case,
-            report,
-            nominal,
-        } => run_diagnose_suite(SuiteOptions {
-            tier,
-            reduced,
-            cases,
-            json,
-            case,
-            report,
-            nominal,
-        }),
+        Command::DiagnoseSuite(options) => run_diagnose_suite(options),
         Command::Reproduce {
             study,
             out,
@@ -436,13 +389,37 @@ enum TierChoice {
 }
 
 /// The arguments of `diagnose-suite`.
+#[derive(Debug, clap::Args)]
 struct SuiteOptions {
+    /// The tiers: `seed` (the seed plants with withheld effects, played by hil-sim), or
+    /// `independent` (the tier's own continuous-time machines, effects and experiments).
+    #[arg(long, value_enum, default_value_t)]
     tier: TierChoice,
+    /// The reduced suite (seed: one machine, one level, one excitation, about 14 cases;
+    /// independent: one case of each kind, 18 cases).
+    #[arg(long)]
     reduced: bool,
+    /// Also print one line per case (truth, verdict, reduction, reason).
+    #[arg(long)]
     cases: bool,
+    /// Write every case and the figures as JSON (plantlab.diagnose_tiers/1: each tier's
+    /// figures, the seed suite's plantlab.diagnose_suite/1 and the independent results) to
+    /// FILE.
+    #[arg(long)]
     json: Option<PathBuf>,
+    /// Diagnose case N of one tier alone (its index in the `--cases` listing) and write into
+    /// --report DIR its records (seed: `case.csv`; independent: `train.csv`, `holdout.csv`
+    /// when it has one, and `nominal.toml`, to re-run `plantlab diagnose` by hand) and its
+    /// diagnosis report.
+    #[arg(long, requires = "report")]
     case: Option<usize>,
+    /// The folder of `--case`'s records and report; without `--case`, of the reliability
+    /// diagram (`reliability.svg`).
+    #[arg(long)]
     report: Option<PathBuf>,
+    /// The nominal of every case: a linear model identified on a clean run, or the
+    /// machine's seed plant without the effect.
+    #[arg(long, value_enum, default_value_t)]
     nominal: diagnose::suite::SuiteNominal,
 }
 

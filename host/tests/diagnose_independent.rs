@@ -19,15 +19,7 @@ use std::f64::consts::TAU;
 
 /// A 10 Hz, ζ = 0.05 mass–spring–damper (0.5 kg), force in N.
 fn msd() -> Mechanics {
-    let m = 0.5;
-    let k = m * (TAU * 10.0).powi(2);
-    Mechanics {
-        mass_kg: m,
-        damping_n_s_per_m: 2.0 * 0.05 * (k * m).sqrt(),
-        stiffness_n_per_m: k,
-        force_per_input: 1.0,
-        actuator_tau_s: None,
-    }
+    Mechanics::oscillator(0.5, 10.0, 0.05, 1.0, None)
 }
 
 fn clean(m: Mechanics) -> Machine {

@@ -407,33 +407,21 @@ fn read_continuous(
         .iter()
         .position(|t| t.2 <= best * (1.0 + INTERSAMPLE_TOLERANCE))
         .unwrap_or(0);
+    let tried_line = tried
+        .iter()
+        .map(|(k, _, rms)| format!("{} {rms:.3e}", k.name()))
+        .collect::<Vec<_>>()
+        .join(", ");
     let (kind, d, _) = tried.swap_remove(pick);
     let basis = match (given, kinds.len()) {
         (Some(_), _) => "as given (--intersample)".to_owned(),
         (None, 1) => "the training input is held between its changes".to_owned(),
         (None, _) => format!(
-            "the nominal follows the training record best read so ({}; the simpler within {:.0} %)",
-            tried_line(&kinds, train, tf, scales),
+            "the nominal follows the training record best read so ({tried_line}; the simpler within {:.0} %)",
             INTERSAMPLE_TOLERANCE * 100.0
         ),
     };
     Ok((d, kind, basis))
-}
-
-/// `kind: training RMS` of `tf` under each of `kinds`, for the intersample basis.
-fn tried_line(kinds: &[Intersample], train: &Record, tf: &ContinuousTf, scales: &Scales) -> String {
-    kinds
-        .iter()
-        .map(|&k| {
-            let rms = tf
-                .discretise(train.dt_s, k)
-                .ok()
-                .and_then(|d| tf_model(&d, scales).simulate_estimating_state(train, 0))
-                .map_or(f64::INFINITY, |sim| rms_diff(&sim, &train.y));
-            format!("{} {rms:.3e}", k.name())
-        })
-        .collect::<Vec<_>>()
-        .join(", ")
 }
 
 /// [`diagnose`] with `options`, telling `stage` what it is doing as each stage of the work

@@ -85,28 +85,8 @@ impl Plant {
 /// at 1 kHz, and a voice-coil stage (2 kg on a 5 Hz flexure, ζ = 0.1, 4 N/V through a 4 ms
 /// current build-up, ±5 V) sampled at 500 Hz.
 pub fn plants() -> [Plant; 2] {
-    let msd = {
-        let m = 0.5;
-        let k = m * (TAU * 10.0f64).powi(2);
-        Mechanics {
-            mass_kg: m,
-            damping_n_s_per_m: 2.0 * 0.07 * (k * m).sqrt(),
-            stiffness_n_per_m: k,
-            force_per_input: 1.0,
-            actuator_tau_s: None,
-        }
-    };
-    let coil = {
-        let m = 2.0;
-        let k = m * (TAU * 5.0f64).powi(2);
-        Mechanics {
-            mass_kg: m,
-            damping_n_s_per_m: 2.0 * 0.1 * (k * m).sqrt(),
-            stiffness_n_per_m: k,
-            force_per_input: 4.0,
-            actuator_tau_s: Some(4e-3),
-        }
-    };
+    let msd = Mechanics::oscillator(0.5, 10.0, 0.07, 1.0, None);
+    let coil = Mechanics::oscillator(2.0, 5.0, 0.1, 4.0, Some(4e-3));
     [
         Plant {
             name: "mass_spring_damper",

@@ -243,6 +243,25 @@ pub struct Mechanics {
 }
 
 impl Mechanics {
+    /// A mass `mass_kg` on a spring tuned to `natural_hz` with damping ratio `damping_ratio`,
+    /// its force `force_per_input` times the input, built up with `actuator_tau_s`.
+    pub fn oscillator(
+        mass_kg: f64,
+        natural_hz: f64,
+        damping_ratio: f64,
+        force_per_input: f64,
+        actuator_tau_s: Option<f64>,
+    ) -> Mechanics {
+        let k = mass_kg * (TAU * natural_hz).powi(2);
+        Mechanics {
+            mass_kg,
+            damping_n_s_per_m: 2.0 * damping_ratio * (k * mass_kg).sqrt(),
+            stiffness_n_per_m: k,
+            force_per_input,
+            actuator_tau_s,
+        }
+    }
+
     /// The transfer function from input to position, descending powers of s:
     /// g / ((τs + 1)(m s² + c s + k)).
     pub fn transfer_function(&self) -> (Vec<f64>, Vec<f64>) {
@@ -714,15 +733,7 @@ mod tests {
 
     /// A 10 Hz, ζ = 0.05 mass–spring–damper (0.5 kg), force in N.
     fn msd() -> Mechanics {
-        let m = 0.5;
-        let k = m * (TAU * 10.0).powi(2);
-        Mechanics {
-            mass_kg: m,
-            damping_n_s_per_m: 2.0 * 0.05 * (k * m).sqrt(),
-            stiffness_n_per_m: k,
-            force_per_input: 1.0,
-            actuator_tau_s: None,
-        }
+        Mechanics::oscillator(0.5, 10.0, 0.05, 1.0, None)
     }
 
     fn clean(m: Mechanics) -> Machine {
